@@ -1,0 +1,399 @@
+//! ORB-SLAM settings files for RGB-D cameras, in both layouts found in the wild:
+//!
+//! - ORB-SLAM2 (and ORB-SLAM3 before v1.0): `Camera.fx .. Camera.k3`, `Camera.bf`, `ThDepth`,
+//!   `DepthMapFactor`;
+//! - ORB-SLAM3 v1.0 (`File.version: "1.0"`): `Camera1.fx .. Camera1.k3`, `Camera.width/height/fps/RGB`,
+//!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
+//!
+//! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`. Unknown keys are
+//! ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
+
+use crate::opencv_yaml::{YamlDoc, YamlValue};
+use crate::text::read_text;
+use crate::{IoError, Result};
+use gy_geom::{Distortion, PinholeCamera};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SettingsFormat {
+    /// `Camera.fx`, `Camera.bf`, `ThDepth`, `DepthMapFactor`.
+    OrbSlam2,
+    /// `File.version: "1.0"`, `Camera1.fx`, `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`.
+    OrbSlam3,
+}
+
+/// ORB extractor parameters (ORB-SLAM's `ORBextractor.*`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrbExtractorSettings {
+    pub n_features: u32,
+    pub scale_factor: f64,
+    pub n_levels: u32,
+    pub ini_th_fast: u32,
+    pub min_th_fast: u32,
+}
+
+impl Default for OrbExtractorSettings {
+    /// The values every ORB-SLAM TUM settings file ships.
+    fn default() -> Self {
+        OrbExtractorSettings {
+            n_features: 1000,
+            scale_factor: 1.2,
+            n_levels: 8,
+            ini_th_fast: 20,
+            min_th_fast: 7,
+        }
+    }
+}
+
+/// Camera and front-end settings of an RGB-D sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    pub format: SettingsFormat,
+    pub camera: PinholeCamera,
+    pub fps: f64,
+    /// Colour order of the input images: `true` = RGB (`Camera.RGB: 1`), `false` = BGR.
+    pub rgb: bool,
+    /// IR projector baseline times fx, in pixel-metres (`Camera.bf`, or `Stereo.b * fx`).
+    pub bf: f64,
+    /// Close/far threshold in baselines (`ThDepth` / `Stereo.ThDepth`).
+    pub th_depth: f64,
+    /// Raw depth units per metre (`DepthMapFactor` / `RGBD.DepthMapFactor`).
+    pub depth_map_factor: f64,
+    pub orb: OrbExtractorSettings,
+}
+
+struct Reader<'a> {
+    doc: YamlDoc,
+    path: &'a Path,
+}
+
+impl Reader<'_> {
+    fn scalar(&self, key: &str) -> Result<Option<(String, usize)>> {
+        match self.doc.get(key) {
+            None => Ok(None),
+            Some(e) => match &e.value {
+                YamlValue::Scalar { text, .. } => Ok(Some((text.clone(), e.line))),
+                _ => Err(IoError::parse(self.path, e.line, format!("`{key}` must be a single value"))),
+            },
+        }
+    }
+
+    fn f64(&self, key: &str) -> Result<Option<f64>> {
+        let Some((text, line)) = self.scalar(key)? else {
+            return Ok(None);
+        };
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(Some(v)),
+            _ => Err(IoError::parse(self.path, line, format!("`{key}`: `{text}` is not a finite number"))),
+        }
+    }
+
+    fn required_f64(&self, key: &str) -> Result<f64> {
+        self.f64(key)?.ok_or_else(|| IoError::MissingKey {
+            path: self.path.to_path_buf(),
+            key: key.to_string(),
+        })
+    }
+
+    /// A non-negative integer; `1000.0` is accepted as OpenCV would read it.
+    fn u32(&self, key: &str) -> Result<Option<u32>> {
+        let Some(v) = self.f64(key)? else {
+            return Ok(None);
+        };
+        if v < 0.0 || v.fract() != 0.0 || v > u32::MAX as f64 {
+            let line = self.doc.get(key).map_or(0, |e| e.line);
+            return Err(IoError::parse(self.path, line, format!("`{key}` must be a non-negative integer, found {v}")));
+        }
+        Ok(Some(v as u32))
+    }
+
+    fn required_u32(&self, key: &str) -> Result<u32> {
+        self.u32(key)?.ok_or_else(|| IoError::MissingKey {
+            path: self.path.to_path_buf(),
+            key: key.to_string(),
+        })
+    }
+
+    fn positive(&self, key: &str, value: f64) -> Result<f64> {
+        if value > 0.0 {
+            Ok(value)
+        } else {
+            let line = self.doc.get(key).map_or(0, |e| e.line);
+            Err(IoError::parse(self.path, line, format!("`{key}` must be positive, found {value}")))
+        }
+    }
+}
+
+impl Settings {
+    /// Load a settings file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Settings> {
+        let path = path.as_ref();
+        Self::parse(&read_text(path)?, path)
+    }
+
+    /// Parse settings text; `path` names the source in error messages.
+    pub fn parse(text: &str, path: &Path) -> Result<Settings> {
+        let r = Reader {
+            doc: YamlDoc::parse(text, path)?,
+            path,
+        };
+        let v1 = r.scalar("File.version")?.is_some_and(|(v, _)| v == "1.0")
+            || r.doc.entries.iter().any(|e| e.key.starts_with("Camera1."));
+        let format = if v1 { SettingsFormat::OrbSlam3 } else { SettingsFormat::OrbSlam2 };
+        if let Some((kind, line)) = r.scalar("Camera.type")? {
+            if kind != "PinHole" {
+                return Err(IoError::parse(
+                    path,
+                    line,
+                    format!("`Camera.type: {kind}` is not supported; RGB-D needs a \"PinHole\" camera"),
+                ));
+            }
+        }
+        let cam = if v1 { "Camera1" } else { "Camera" };
+        let key = |k: &str| format!("{cam}.{k}");
+        let fx = r.positive(&key("fx"), r.required_f64(&key("fx"))?)?;
+        let fy = r.positive(&key("fy"), r.required_f64(&key("fy"))?)?;
+        let distortion = Distortion {
+            k1: r.f64(&key("k1"))?.unwrap_or(0.0),
+            k2: r.f64(&key("k2"))?.unwrap_or(0.0),
+            p1: r.f64(&key("p1"))?.unwrap_or(0.0),
+            p2: r.f64(&key("p2"))?.unwrap_or(0.0),
+            k3: r.f64(&key("k3"))?.unwrap_or(0.0),
+        };
+        let camera = PinholeCamera {
+            fx,
+            fy,
+            cx: r.required_f64(&key("cx"))?,
+            cy: r.required_f64(&key("cy"))?,
+            width: r.required_u32("Camera.width")?,
+            height: r.required_u32("Camera.height")?,
+            distortion,
+        };
+        let (bf, th_depth, depth_map_factor) = if v1 {
+            let b = r.positive("Stereo.b", r.required_f64("Stereo.b")?)?;
+            (b * fx, r.required_f64("Stereo.ThDepth")?, r.required_f64("RGBD.DepthMapFactor")?)
+        } else {
+            (
+                r.positive("Camera.bf", r.required_f64("Camera.bf")?)?,
+                r.required_f64("ThDepth")?,
+                r.required_f64("DepthMapFactor")?,
+            )
+        };
+        let depth_key = if v1 { "RGBD.DepthMapFactor" } else { "DepthMapFactor" };
+        let depth_map_factor = r.positive(depth_key, depth_map_factor)?;
+        let defaults = OrbExtractorSettings::default();
+        let orb = OrbExtractorSettings {
+            n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
+            scale_factor: r.f64("ORBextractor.scaleFactor")?.unwrap_or(defaults.scale_factor),
+            n_levels: r.u32("ORBextractor.nLevels")?.unwrap_or(defaults.n_levels),
+            ini_th_fast: r.u32("ORBextractor.iniThFAST")?.unwrap_or(defaults.ini_th_fast),
+            min_th_fast: r.u32("ORBextractor.minThFAST")?.unwrap_or(defaults.min_th_fast),
+        };
+        if !(orb.scale_factor > 1.0) {
+            let line = r.doc.get("ORBextractor.scaleFactor").map_or(0, |e| e.line);
+            return Err(IoError::parse(path, line, "`ORBextractor.scaleFactor` must be greater than 1"));
+        }
+        if orb.n_levels == 0 {
+            let line = r.doc.get("ORBextractor.nLevels").map_or(0, |e| e.line);
+            return Err(IoError::parse(path, line, "`ORBextractor.nLevels` must be at least 1"));
+        }
+        let fps = match r.f64("Camera.fps")? {
+            Some(f) if f > 0.0 => f,
+            _ => 30.0, // ORB-SLAM2's own fallback for a missing or zero fps.
+        };
+        let rgb = r.f64("Camera.RGB")?.map_or(true, |v| v != 0.0);
+        Ok(Settings {
+            format,
+            camera,
+            fps,
+            rgb,
+            bf,
+            th_depth,
+            depth_map_factor,
+            orb,
+        })
+    }
+
+    /// IR projector baseline in metres.
+    pub fn baseline(&self) -> f64 {
+        self.bf / self.camera.fx
+    }
+
+    /// Depth (metres) below which a point is "close" — ORB-SLAM's `mThDepth = bf * ThDepth / fx`.
+    pub fn close_depth_threshold(&self) -> f64 {
+        self.bf * self.th_depth / self.camera.fx
+    }
+
+    /// Names of the built-in presets.
+    pub const PRESETS: [&'static str; 3] = ["TUM1", "TUM2", "TUM3"];
+
+    /// The calibrations ORB-SLAM ships for the TUM RGB-D cameras (freiburg1/2/3), by name
+    /// (`TUM1`, `TUM2`, `TUM3`, case-insensitive).
+    pub fn preset(name: &str) -> Option<Settings> {
+        let (fx, fy, cx, cy, d, bf, depth_map_factor) = match name.to_ascii_uppercase().as_str() {
+            // ORB-SLAM3 v1.0 Examples/RGB-D/TUM1.yaml: Stereo.b 0.07732.
+            "TUM1" => (
+                517.306408,
+                516.469215,
+                318.643040,
+                255.313989,
+                Distortion { k1: 0.262383, k2: -0.953104, p1: -0.005358, p2: 0.002628, k3: 1.163314 },
+                0.07732 * 517.306408,
+                5000.0,
+            ),
+            // Examples/RGB-D/TUM2.yaml: Camera.bf 40.0, DepthMapFactor 5208.0.
+            "TUM2" => (
+                520.908620,
+                521.007327,
+                325.141442,
+                249.701764,
+                Distortion { k1: 0.231222, k2: -0.784899, p1: -0.003257, p2: -0.000105, k3: 0.917205 },
+                40.0,
+                5208.0,
+            ),
+            // ORB-SLAM3 v1.0 Examples/RGB-D/TUM3.yaml: Stereo.b 0.0747, no distortion.
+            "TUM3" => (535.4, 539.2, 320.1, 247.6, Distortion::default(), 0.0747 * 535.4, 5000.0),
+            _ => return None,
+        };
+        Some(Settings {
+            format: SettingsFormat::OrbSlam3,
+            camera: PinholeCamera {
+                fx,
+                fy,
+                cx,
+                cy,
+                width: 640,
+                height: 480,
+                distortion: d,
+            },
+            fps: 30.0,
+            rgb: true,
+            bf,
+            th_depth: 40.0,
+            depth_map_factor,
+            orb: OrbExtractorSettings::default(),
+        })
+    }
+
+    /// `path` if it names a file, else a preset of that name.
+    pub fn load_or_preset(spec: &str) -> Result<Settings> {
+        let path = PathBuf::from(spec);
+        if path.is_file() {
+            return Settings::load(&path);
+        }
+        Settings::preset(spec).ok_or_else(|| {
+            IoError::invalid(&path, format!("no such settings file, nor a preset ({})", Settings::PRESETS.join(", ")))
+        })
+    }
+
+    /// The settings as an ORB-SLAM3 v1.0 file (`%YAML:1.0`), readable by ORB-SLAM3 and by us.
+    pub fn to_orbslam3_yaml(&self) -> String {
+        let c = &self.camera;
+        let d = &c.distortion;
+        let mut s = String::from("%YAML:1.0\n\nFile.version: \"1.0\"\n\nCamera.type: \"PinHole\"\n\n");
+        for (k, v) in [("fx", c.fx), ("fy", c.fy), ("cx", c.cx), ("cy", c.cy), ("k1", d.k1), ("k2", d.k2), ("p1", d.p1), ("p2", d.p2), ("k3", d.k3)] {
+            let _ = writeln!(s, "Camera1.{k}: {}", yaml_float(v));
+        }
+        let _ = write!(
+            s,
+            "\nCamera.width: {}\nCamera.height: {}\nCamera.fps: {}\nCamera.RGB: {}\n\nStereo.ThDepth: {}\nStereo.b: {}\n\nRGBD.DepthMapFactor: {}\n\n",
+            c.width,
+            c.height,
+            yaml_float(self.fps),
+            u8::from(self.rgb),
+            yaml_float(self.th_depth),
+            yaml_float(self.baseline()),
+            yaml_float(self.depth_map_factor)
+        );
+        let o = &self.orb;
+        let _ = write!(
+            s,
+            "ORBextractor.nFeatures: {}\nORBextractor.scaleFactor: {}\nORBextractor.nLevels: {}\nORBextractor.iniThFAST: {}\nORBextractor.minThFAST: {}\n",
+            o.n_features,
+            yaml_float(o.scale_factor),
+            o.n_levels,
+            o.ini_th_fast,
+            o.min_th_fast
+        );
+        s
+    }
+}
+
+/// A float that OpenCV reads back as a float (always with a decimal point), at full precision.
+fn yaml_float(v: f64) -> String {
+    let s = format!("{v}");
+    if s.contains('.') { s } else { format!("{s}.0") }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ORBSLAM2_TUM1: &str = "%YAML:1.0\n\n# Camera Parameters. Adjust them!\nCamera.fx: 517.306408\nCamera.fy: 516.469215\nCamera.cx: 318.643040\nCamera.cy: 255.313989\n\nCamera.k1: 0.262383\nCamera.k2: -0.953104\nCamera.p1: -0.005358\nCamera.p2: 0.002628\nCamera.k3: 1.163314\n\nCamera.width: 640\nCamera.height: 480\n\n# Camera frames per second \nCamera.fps: 30.0\n\n# IR projector baseline times fx (aprox.)\nCamera.bf: 40.0\n\n# Color order of the images (0: BGR, 1: RGB. It is ignored if images are grayscale)\nCamera.RGB: 1\n\n# Close/Far threshold. Baseline times.\nThDepth: 40.0\n\n# Deptmap values factor \nDepthMapFactor: 5000.0\n\nORBextractor.nFeatures: 1000\nORBextractor.scaleFactor: 1.2\nORBextractor.nLevels: 8\nORBextractor.iniThFAST: 20\nORBextractor.minThFAST: 7\n\nViewer.KeyFrameSize: 0.05\nViewer.PointSize:2\n";
+
+    const ORBSLAM3_TUM3: &str = "%YAML:1.0\n\nFile.version: \"1.0\"\n\nCamera.type: \"PinHole\"\n\nCamera1.fx: 535.4\nCamera1.fy: 539.2\nCamera1.cx: 320.1\nCamera1.cy: 247.6\n\nCamera1.k1: 0.0\nCamera1.k2: 0.0\nCamera1.p1: 0.0\nCamera1.p2: 0.0\n\nCamera.width: 640\nCamera.height: 480\n\nCamera.fps: 30\nCamera.RGB: 1\n\nStereo.ThDepth: 40.0\nStereo.b: 0.0747\n\nRGBD.DepthMapFactor: 5000.0 # 1.0 for ROS_bag\n\nORBextractor.nFeatures: 1000\nORBextractor.scaleFactor: 1.2\nORBextractor.nLevels: 8\nORBextractor.iniThFAST: 20\nORBextractor.minThFAST: 7\n";
+
+    fn parse(text: &str) -> Result<Settings> {
+        Settings::parse(text, Path::new("cam.yaml"))
+    }
+
+    #[test]
+    fn reads_orbslam2_layout() {
+        let s = parse(ORBSLAM2_TUM1).unwrap();
+        assert_eq!(s.format, SettingsFormat::OrbSlam2);
+        assert_eq!(s.camera.fx, 517.306408);
+        assert_eq!(s.camera.distortion.k3, 1.163314);
+        assert_eq!((s.bf, s.th_depth, s.depth_map_factor), (40.0, 40.0, 5000.0));
+        assert_eq!(s.orb, OrbExtractorSettings::default());
+        assert!((s.close_depth_threshold() - 40.0 * 40.0 / 517.306408).abs() < 1e-12);
+    }
+
+    #[test]
+    fn reads_orbslam3_v1_layout() {
+        let s = parse(ORBSLAM3_TUM3).unwrap();
+        assert_eq!(s.format, SettingsFormat::OrbSlam3);
+        assert_eq!((s.camera.fx, s.camera.fy, s.camera.cx, s.camera.cy), (535.4, 539.2, 320.1, 247.6));
+        assert!((s.baseline() - 0.0747).abs() < 1e-15);
+        assert_eq!(s.depth_map_factor, 5000.0);
+        assert_eq!(s, Settings::preset("tum3").unwrap());
+    }
+
+    #[test]
+    fn presets_round_trip_through_the_orbslam3_writer() {
+        for name in Settings::PRESETS {
+            let s = Settings::preset(name).unwrap();
+            let back = parse(&s.to_orbslam3_yaml()).unwrap();
+            assert_eq!(back.camera, s.camera, "{name}");
+            assert!((back.bf - s.bf).abs() < 1e-12, "{name}");
+            assert_eq!(back.depth_map_factor, s.depth_map_factor);
+            assert_eq!(back.orb, s.orb);
+        }
+        assert_eq!(Settings::preset("TUM2").unwrap().depth_map_factor, 5208.0);
+        assert!(Settings::preset("TUM4").is_none());
+    }
+
+    #[test]
+    fn missing_and_bad_keys_are_named() {
+        let no_fx = ORBSLAM3_TUM3.replace("Camera1.fx: 535.4\n", "");
+        assert_eq!(parse(&no_fx).unwrap_err().to_string(), "cam.yaml: missing required key `Camera1.fx`");
+        let no_bf = ORBSLAM2_TUM1.replace("Camera.bf: 40.0\n", "");
+        assert_eq!(parse(&no_bf).unwrap_err().to_string(), "cam.yaml: missing required key `Camera.bf`");
+        let bad = ORBSLAM2_TUM1.replace("Camera.cx: 318.643040", "Camera.cx: abc");
+        assert_eq!(parse(&bad).unwrap_err().to_string(), "cam.yaml:6: `Camera.cx`: `abc` is not a finite number");
+        let fisheye = ORBSLAM3_TUM3.replace("\"PinHole\"", "\"KannalaBrandt8\"");
+        assert!(parse(&fisheye).unwrap_err().to_string().starts_with("cam.yaml:5: `Camera.type: KannalaBrandt8` is not supported"));
+        let frac = ORBSLAM3_TUM3.replace("nLevels: 8", "nLevels: 8.5");
+        assert!(parse(&frac).unwrap_err().to_string().contains("`ORBextractor.nLevels` must be a non-negative integer"));
+    }
+
+    #[test]
+    fn orb_keys_default_when_absent() {
+        let minimal = "%YAML:1.0\nCamera.fx: 500\nCamera.fy: 500\nCamera.cx: 320\nCamera.cy: 240\nCamera.width: 640\nCamera.height: 480\nCamera.bf: 40\nThDepth: 40\nDepthMapFactor: 1000\nORBextractor.nFeatures: 2000\n";
+        let s = parse(minimal).unwrap();
+        assert_eq!(s.orb.n_features, 2000);
+        assert_eq!(s.orb.n_levels, 8);
+        assert_eq!(s.fps, 30.0);
+        assert!(s.rgb);
+    }
+}
