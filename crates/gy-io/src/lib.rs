@@ -22,6 +22,6 @@ pub use depth::DepthImage;
 pub use error::IoError;
 pub use sequence::{Frame, FrameRef, SequenceOptions, TumSequence};
 pub use settings::{OrbExtractorSettings, Settings, SettingsFormat};
-pub use trajectory::Trajectory;
+pub use trajectory::{StampOrder, Trajectory};
 
 pub type Result<T, E = IoError> = std::result::Result<T, E>;

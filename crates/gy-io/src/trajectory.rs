@@ -15,6 +15,18 @@ use std::path::Path;
 /// Quaternions shorter than this are rejected instead of being normalised into noise.
 const MIN_QUATERNION_NORM: f64 = 1e-9;
 
+/// What a trajectory reader accepts of repeated timestamps. Decreasing timestamps are always an
+/// error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum StampOrder {
+    /// Each timestamp greater than the one before.
+    #[default]
+    Increasing,
+    /// Equal consecutive timestamps allowed. TUM's own ground truth has them (fr2/desk repeats
+    /// 1311868229.5760), and evo evaluates such files as they are.
+    AllowRepeats,
+}
+
 /// A timestamped sequence of camera-to-world poses.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Trajectory {
@@ -56,15 +68,28 @@ impl Trajectory {
             .sum()
     }
 
-    /// Read a TUM trajectory file.
+    /// Read a TUM trajectory file whose timestamps increase strictly.
     pub fn read_tum(path: impl AsRef<Path>) -> Result<Trajectory> {
-        let path = path.as_ref();
-        Self::parse_tum(&read_text(path)?, path)
+        Self::read_tum_with(path, StampOrder::Increasing).map(|(t, _)| t)
     }
 
-    /// Parse TUM trajectory text; `path` names the source in error messages.
+    /// Read a TUM trajectory file; also returns the lines that repeated the previous timestamp
+    /// (always empty with [`StampOrder::Increasing`]).
+    pub fn read_tum_with(path: impl AsRef<Path>, order: StampOrder) -> Result<(Trajectory, Vec<usize>)> {
+        let path = path.as_ref();
+        Self::parse_tum_with(&read_text(path)?, path, order)
+    }
+
+    /// Parse TUM trajectory text with strictly increasing timestamps; `path` names the source in
+    /// error messages.
     pub fn parse_tum(text: &str, path: &Path) -> Result<Trajectory> {
+        Self::parse_tum_with(text, path, StampOrder::Increasing).map(|(t, _)| t)
+    }
+
+    /// Parse TUM trajectory text (see [`Trajectory::read_tum_with`]).
+    pub fn parse_tum_with(text: &str, path: &Path, order: StampOrder) -> Result<(Trajectory, Vec<usize>)> {
         let mut traj = Trajectory::default();
+        let mut repeated = Vec::new();
         let mut previous: Option<(f64, usize)> = None;
         for (line_no, line) in numbered_lines(text) {
             let content = line.trim();
@@ -92,7 +117,9 @@ impl Trajectory {
             }
             let stamp = v[0];
             if let Some((prev, prev_line)) = previous {
-                if stamp <= prev {
+                if stamp == prev && order == StampOrder::AllowRepeats {
+                    repeated.push(line_no);
+                } else if stamp <= prev {
                     return Err(IoError::parse(
                         path,
                         line_no,
@@ -120,7 +147,7 @@ impl Trajectory {
         if traj.is_empty() {
             return Err(IoError::invalid(path, "trajectory has no poses"));
         }
-        Ok(traj)
+        Ok((traj, repeated))
     }
 
     /// TUM text for this trajectory, one pose per line, full precision.
@@ -207,6 +234,15 @@ mod tests {
         let e = error_of("# c\n2 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n");
         assert_eq!(e, "t.txt:3: timestamps must increase: 2 follows 2 (line 2)");
         assert!(error_of("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n").starts_with("t.txt:2:"));
+    }
+
+    #[test]
+    fn repeated_stamps_only_where_allowed() {
+        let text = "1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n2 1 0 0 0 0 0 1\n3 0 0 0 0 0 0 1\n";
+        let (t, repeated) = Trajectory::parse_tum_with(text, Path::new("gt.txt"), StampOrder::AllowRepeats).unwrap();
+        assert_eq!((t.len(), repeated), (4, vec![3]));
+        let backwards = "1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n";
+        assert!(Trajectory::parse_tum_with(backwards, Path::new("gt.txt"), StampOrder::AllowRepeats).is_err());
     }
 
     #[test]
