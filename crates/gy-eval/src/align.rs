@@ -40,12 +40,18 @@ impl Alignment {
 
 /// Align `estimate` to `reference` (already associated, same length). Returns the aligned
 /// estimate and the transformation that was applied.
-pub fn align_trajectory(estimate: &Trajectory, reference: &Trajectory, alignment: Alignment) -> Result<(Trajectory, Sim3), EvalError> {
+pub fn align_trajectory(
+    estimate: &Trajectory,
+    reference: &Trajectory,
+    alignment: Alignment,
+) -> Result<(Trajectory, Sim3), EvalError> {
     let transform = match alignment {
         Alignment::None => return Ok((estimate.clone(), Sim3::identity())),
-        Alignment::Se3 | Alignment::Sim3 => {
-            umeyama_alignment(&estimate.positions(), &reference.positions(), alignment == Alignment::Sim3)?
-        }
+        Alignment::Se3 | Alignment::Sim3 => umeyama_alignment(
+            &estimate.positions(),
+            &reference.positions(),
+            alignment == Alignment::Sim3,
+        )?,
         Alignment::ScaleOnly => {
             let s = umeyama_alignment(&estimate.positions(), &reference.positions(), true)?;
             Sim3::scale_only(s.scale)

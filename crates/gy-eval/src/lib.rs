@@ -23,7 +23,7 @@ use thiserror::Error;
 pub enum EvalError {
     #[error("found no matching timestamps between reference and estimate with max. time diff {max_diff} (s) and time offset {offset} (s)")]
     NoMatches { max_diff: f64, offset: f64 },
-    #[error("alignment failed: {0}")]
+    #[error("alignment failed")]
     Alignment(#[from] gy_geom::GeometryError),
     #[error("delta = {delta} ({unit}) produced an empty index list - try lower values")]
     NoPairs { delta: f64, unit: &'static str },

@@ -153,8 +153,13 @@ impl EvalResult {
     }
 }
 
-fn synced_and_aligned(reference: &Trajectory, estimate: &Trajectory, sync: &SyncOptions, alignment: Alignment) -> Result<(Trajectory, Trajectory, Sim3), EvalError> {
-    if !(sync.max_diff >= 0.0) || !sync.offset.is_finite() {
+fn synced_and_aligned(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    sync: &SyncOptions,
+    alignment: Alignment,
+) -> Result<(Trajectory, Trajectory, Sim3), EvalError> {
+    if sync.max_diff.is_nan() || sync.max_diff < 0.0 || !sync.offset.is_finite() {
         return Err(EvalError::InvalidOption(format!(
             "t_max_diff must be >= 0 and t_offset finite (got {}, {})",
             sync.max_diff, sync.offset
@@ -251,19 +256,34 @@ pub fn pairs_by_path(poses: &[Se3], delta: f64, tol: f64, all_pairs: bool) -> Ve
 /// Relative pose error.
 pub fn rpe(reference: &Trajectory, estimate: &Trajectory, opts: &RpeOptions) -> Result<EvalResult, EvalError> {
     let (reference, estimate, transform) = synced_and_aligned(reference, estimate, &opts.sync, opts.alignment)?;
-    let pair_source = if opts.pairs_from_reference { &reference } else { &estimate };
+    let pair_source = if opts.pairs_from_reference {
+        &reference
+    } else {
+        &estimate
+    };
     let id_pairs = match opts.delta_unit {
         DeltaUnit::Frames => {
-            if !(opts.delta >= 1.0) || opts.delta.fract() != 0.0 {
-                return Err(EvalError::InvalidOption(format!("delta in frames must be a positive integer, got {}", opts.delta)));
+            if !opts.delta.is_finite() || opts.delta < 1.0 || opts.delta.fract() != 0.0 {
+                return Err(EvalError::InvalidOption(format!(
+                    "delta in frames must be a positive integer, got {}",
+                    opts.delta
+                )));
             }
             pairs_by_index(pair_source.len(), opts.delta as usize, opts.all_pairs)
         }
         DeltaUnit::Meters => {
-            if !(opts.delta > 0.0) || !opts.delta.is_finite() {
-                return Err(EvalError::InvalidOption(format!("delta in metres must be positive, got {}", opts.delta)));
+            if !opts.delta.is_finite() || opts.delta <= 0.0 {
+                return Err(EvalError::InvalidOption(format!(
+                    "delta in metres must be positive, got {}",
+                    opts.delta
+                )));
             }
-            pairs_by_path(&pair_source.poses, opts.delta, opts.delta * opts.rel_delta_tol, opts.all_pairs)
+            pairs_by_path(
+                &pair_source.poses,
+                opts.delta,
+                opts.delta * opts.rel_delta_tol,
+                opts.all_pairs,
+            )
         }
     };
     if id_pairs.is_empty() {
@@ -334,16 +354,36 @@ mod tests {
             p.translation.vector.y = (k as f64 * 0.3).sin();
             p.rotation = UnitQuaternion::from_euler_angles(0.0, 0.05 * k as f64, 0.0);
         }
-        let offset = Se3::from_parts(Translation3::new(1.0, 2.0, 3.0), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3));
+        let offset = Se3::from_parts(
+            Translation3::new(1.0, 2.0, 3.0),
+            UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+        );
         let mut est = reference.clone();
         for p in &mut est.poses {
             *p = offset * *p;
         }
         let unaligned = ape(&reference, &est, &ApeOptions::default()).unwrap();
         assert!(unaligned.stats.rmse > 1.0);
-        let aligned = ape(&reference, &est, &ApeOptions { alignment: Alignment::Se3, ..Default::default() }).unwrap();
+        let aligned = ape(
+            &reference,
+            &est,
+            &ApeOptions {
+                alignment: Alignment::Se3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert!(aligned.stats.rmse < 1e-12, "{}", aligned.stats.rmse);
-        let angle = ape(&reference, &est, &ApeOptions { alignment: Alignment::Se3, relation: PoseRelation::RotationAngleDeg, ..Default::default() }).unwrap();
+        let angle = ape(
+            &reference,
+            &est,
+            &ApeOptions {
+                alignment: Alignment::Se3,
+                relation: PoseRelation::RotationAngleDeg,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert!(angle.stats.max < 1e-9);
         // RPE is invariant to a rigid offset even without alignment.
         let r = rpe(&reference, &est, &RpeOptions::default()).unwrap();
@@ -363,9 +403,28 @@ mod tests {
     #[test]
     fn bad_deltas_are_errors() {
         let t = straight_line(5, 0.1);
-        let e = rpe(&t, &t, &RpeOptions { delta: 0.5, ..Default::default() }).unwrap_err();
+        let e = rpe(
+            &t,
+            &t,
+            &RpeOptions {
+                delta: 0.5,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
         assert!(matches!(e, EvalError::InvalidOption(_)));
-        let e = rpe(&t, &t, &RpeOptions { delta: 10.0, ..Default::default() }).unwrap_err();
-        assert_eq!(e.to_string(), "delta = 10 (frames) produced an empty index list - try lower values");
+        let e = rpe(
+            &t,
+            &t,
+            &RpeOptions {
+                delta: 10.0,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "delta = 10 (frames) produced an empty index list - try lower values"
+        );
     }
 }

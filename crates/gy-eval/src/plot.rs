@@ -50,7 +50,9 @@ impl PlotMode {
             PlotMode::Auto => {
                 let pos = result.reference.positions();
                 let extent = |k: usize| {
-                    let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[k]), hi.max(p[k])));
+                    let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                        (lo.min(p[k]), hi.max(p[k]))
+                    });
                     hi - lo
                 };
                 let mut axes = [0usize, 1, 2];
@@ -100,10 +102,11 @@ pub fn plot_result(result: &EvalResult, path: &Path, opts: &PlotOptions) -> Resu
         root.present().map_err(draw_err)?;
     }
     let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| PlotError::Draw("buffer size".into()))?;
-    img.save_with_format(path, image::ImageFormat::Png).map_err(|source| PlotError::Save {
-        path: path.to_path_buf(),
-        source,
-    })
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|source| PlotError::Save {
+            path: path.to_path_buf(),
+            source,
+        })
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
@@ -128,8 +131,18 @@ fn draw_trajectories(result: &EvalResult, area: &Area, mode: PlotMode) -> Result
     let (ax, ay) = mode.axes(result);
     let axis_name = ["x", "y", "z"];
     let (area, bar_area) = area.split_horizontally(area.dim_in_pixel().0.saturating_sub(150));
-    let reference: Vec<(f64, f64)> = result.reference.poses.iter().map(|p| (p.translation.vector[ax], p.translation.vector[ay])).collect();
-    let estimate: Vec<(f64, f64)> = result.estimate.poses.iter().map(|p| (p.translation.vector[ax], p.translation.vector[ay])).collect();
+    let reference: Vec<(f64, f64)> = result
+        .reference
+        .poses
+        .iter()
+        .map(|p| (p.translation.vector[ax], p.translation.vector[ay]))
+        .collect();
+    let estimate: Vec<(f64, f64)> = result
+        .estimate
+        .poses
+        .iter()
+        .map(|p| (p.translation.vector[ax], p.translation.vector[ay]))
+        .collect();
     let all = reference.iter().chain(&estimate);
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for &(x, y) in all {
@@ -172,11 +185,27 @@ fn draw_trajectories(result: &EvalResult, area: &Area, mode: PlotMode) -> Result
         .draw()
         .map_err(draw_err)?;
     chart
-        .draw_series(DashedLineSeries::new(reference.iter().copied(), 8, 5, RGBColor(90, 90, 90).stroke_width(2)))
+        .draw_series(DashedLineSeries::new(
+            reference.iter().copied(),
+            8,
+            5,
+            RGBColor(90, 90, 90).stroke_width(2),
+        ))
         .map_err(draw_err)?
         .label("reference")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], RGBColor(90, 90, 90).stroke_width(2)));
 
+    if result.metric == Metric::Rpe {
+        // The pairs skip poses: show the whole estimate faintly beneath them.
+        chart
+            .draw_series(LineSeries::new(
+                estimate.iter().copied(),
+                RGBColor(170, 170, 220).stroke_width(1),
+            ))
+            .map_err(draw_err)?
+            .label("estimate (all poses)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], RGBColor(170, 170, 220).stroke_width(1)));
+    }
     let coloured = estimate_path_with_errors(result);
     let (emin, emax) = (result.stats.min, result.stats.max.max(result.stats.min + 1e-12));
     chart
@@ -189,8 +218,16 @@ fn draw_trajectories(result: &EvalResult, area: &Area, mode: PlotMode) -> Result
         .label("estimate (colour: error)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], ViridisRGB.get_color(0.6).stroke_width(3)));
     if let (Some(first), Some(last)) = (estimate.first(), estimate.last()) {
-        chart.draw_series([Circle::new(*first, 6, GREEN.filled())]).map_err(draw_err)?.label("start").legend(|(x, y)| Circle::new((x + 12, y), 5, GREEN.filled()));
-        chart.draw_series([TriangleMarker::new(*last, 8, RED.filled())]).map_err(draw_err)?.label("end").legend(|(x, y)| TriangleMarker::new((x + 12, y), 6, RED.filled()));
+        chart
+            .draw_series([Circle::new(*first, 6, GREEN.filled())])
+            .map_err(draw_err)?
+            .label("start")
+            .legend(|(x, y)| Circle::new((x + 12, y), 5, GREEN.filled()));
+        chart
+            .draw_series([TriangleMarker::new(*last, 8, RED.filled())])
+            .map_err(draw_err)?
+            .label("end")
+            .legend(|(x, y)| TriangleMarker::new((x + 12, y), 6, RED.filled()));
     }
     chart
         .configure_series_labels()
@@ -230,14 +267,22 @@ fn draw_trajectories(result: &EvalResult, area: &Area, mode: PlotMode) -> Result
 
 fn draw_error_over_time(result: &EvalResult, area: &Area) -> Result<(), PlotError> {
     let t0 = result.reference.stamps.first().copied().unwrap_or(0.0);
-    let points: Vec<(f64, f64)> = result.error_stamps.iter().zip(&result.errors).map(|(t, e)| (t - t0, *e)).collect();
+    let points: Vec<(f64, f64)> = result
+        .error_stamps
+        .iter()
+        .zip(&result.errors)
+        .map(|(t, e)| (t - t0, *e))
+        .collect();
     let s = &result.stats;
-    let t_end = points.last().map_or(1.0, |p| p.0).max(points.first().map_or(0.0, |p| p.0) + 1e-3);
+    let t_end = points
+        .last()
+        .map_or(1.0, |p| p.0)
+        .max(points.first().map_or(0.0, |p| p.0) + 1e-3);
     let t_start = points.first().map_or(0.0, |p| p.0);
     let y_top = (s.max * 1.08).max(s.mean + s.std).max(1e-9);
     let mut chart = ChartBuilder::on(area)
         .margin(12)
-        .margin_right(160)
+        .margin_right(150)
         .x_label_area_size(45)
         .y_label_area_size(70)
         .build_cartesian_2d(t_start..t_end, 0.0..y_top)
@@ -252,29 +297,47 @@ fn draw_error_over_time(result: &EvalResult, area: &Area) -> Result<(), PlotErro
         .map_err(draw_err)?;
     let band = RGBColor(200, 200, 200).mix(0.5);
     chart
-        .draw_series([Rectangle::new([(t_start, (s.mean - s.std).max(0.0)), (t_end, s.mean + s.std)], band.filled())])
+        .draw_series([Rectangle::new(
+            [(t_start, (s.mean - s.std).max(0.0)), (t_end, s.mean + s.std)],
+            band.filled(),
+        )])
         .map_err(draw_err)?
         .label("std")
         .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 24, y + 5)], band.filled()));
     chart
-        .draw_series(LineSeries::new(points.iter().copied(), RGBColor(60, 60, 60).stroke_width(1)))
+        .draw_series(LineSeries::new(
+            points.iter().copied(),
+            RGBColor(60, 60, 60).stroke_width(1),
+        ))
         .map_err(draw_err)?
         .label(match result.metric {
             Metric::Ape => "APE",
             Metric::Rpe => "RPE",
         })
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], RGBColor(60, 60, 60).stroke_width(1)));
-    for (name, value, colour) in [("rmse", s.rmse, RGBColor(214, 39, 40)), ("median", s.median, RGBColor(31, 119, 180)), ("mean", s.mean, RGBColor(44, 160, 44))] {
+    if points.len() <= 300 {
         chart
-            .draw_series(LineSeries::new([(t_start, value), (t_end, value)], colour.stroke_width(2)))
+            .draw_series(points.iter().map(|&p| Circle::new(p, 3, RGBColor(60, 60, 60).filled())))
+            .map_err(draw_err)?;
+    }
+    for (name, value, colour) in [
+        ("rmse", s.rmse, RGBColor(214, 39, 40)),
+        ("median", s.median, RGBColor(31, 119, 180)),
+        ("mean", s.mean, RGBColor(44, 160, 44)),
+    ] {
+        chart
+            .draw_series(LineSeries::new(
+                [(t_start, value), (t_end, value)],
+                colour.stroke_width(2),
+            ))
             .map_err(draw_err)?
             .label(format!("{name} {value:.4}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2)));
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::Coordinate(area.dim_in_pixel().0 as i32 - 150, 10))
-        .background_style(WHITE.mix(0.9))
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 16))
         .draw()

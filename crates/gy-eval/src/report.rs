@@ -70,7 +70,15 @@ pub fn text_table(r: &EvalResult) -> String {
     }
     let _ = writeln!(out);
     let s = &r.stats;
-    for (name, v) in [("max", s.max), ("mean", s.mean), ("median", s.median), ("min", s.min), ("rmse", s.rmse), ("sse", s.sse), ("std", s.std)] {
+    for (name, v) in [
+        ("max", s.max),
+        ("mean", s.mean),
+        ("median", s.median),
+        ("min", s.min),
+        ("rmse", s.rmse),
+        ("sse", s.sse),
+        ("std", s.std),
+    ] {
         let _ = writeln!(out, "{name:>10}\t{v:.6}");
     }
     let what = if r.id_pairs.is_empty() { "poses" } else { "pose pairs" };

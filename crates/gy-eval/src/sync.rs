@@ -30,7 +30,12 @@ impl Default for SyncOptions {
 
 /// evo's `matching_time_indices` for sorted `stamps_2` (our trajectories always are): the
 /// binary-search branch, with its exact tie and bound rules.
-pub fn matching_time_indices(stamps_1: &[f64], stamps_2: &[f64], max_diff: f64, offset_2: f64) -> (Vec<usize>, Vec<usize>) {
+pub fn matching_time_indices(
+    stamps_1: &[f64],
+    stamps_2: &[f64],
+    max_diff: f64,
+    offset_2: f64,
+) -> (Vec<usize>, Vec<usize>) {
     let s2: Vec<f64> = stamps_2.iter().map(|s| s + offset_2).collect();
     let mut idx_1 = Vec::new();
     let mut idx_2 = Vec::new();
@@ -62,9 +67,17 @@ pub fn matching_time_indices(stamps_1: &[f64], stamps_2: &[f64], max_diff: f64, 
 }
 
 /// Synchronise `reference` and `estimate`: both returned with the same number of poses.
-pub fn associate_trajectories(reference: &Trajectory, estimate: &Trajectory, opts: &SyncOptions) -> Result<(Trajectory, Trajectory), EvalError> {
+pub fn associate_trajectories(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    opts: &SyncOptions,
+) -> Result<(Trajectory, Trajectory), EvalError> {
     let second_longer = estimate.len() > reference.len();
-    let (short, long) = if second_longer { (reference, estimate) } else { (estimate, reference) };
+    let (short, long) = if second_longer {
+        (reference, estimate)
+    } else {
+        (estimate, reference)
+    };
     let offset = if second_longer { opts.offset } else { -opts.offset };
     let (ids_short, ids_long) = matching_time_indices(&short.stamps, &long.stamps, opts.max_diff, offset);
     if ids_short.is_empty() {
@@ -91,7 +104,10 @@ mod tests {
         assert_eq!(matching_time_indices(&[3.5], &s2, 0.5, 0.0), (vec![0], vec![2]));
         assert_eq!(matching_time_indices(&[3.51, 0.4], &s2, 0.5, 0.0), (vec![], vec![]));
         // The same long stamp may serve several short stamps.
-        assert_eq!(matching_time_indices(&[1.9, 2.1], &s2, 0.2, 0.0), (vec![0, 1], vec![1, 1]));
+        assert_eq!(
+            matching_time_indices(&[1.9, 2.1], &s2, 0.2, 0.0),
+            (vec![0, 1], vec![1, 1])
+        );
         // Offset shifts the second list.
         assert_eq!(matching_time_indices(&[11.0], &s2, 0.01, 10.0), (vec![0], vec![0]));
     }

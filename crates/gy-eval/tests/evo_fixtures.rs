@@ -11,14 +11,25 @@ fn fixture_dir() -> Option<PathBuf> {
     if dir.join("expected.json").is_file() {
         Some(dir)
     } else {
-        eprintln!("SKIPPED: {} not found (the shared reference data is absent)", dir.display());
+        eprintln!(
+            "SKIPPED: {} not found (the shared reference data is absent)",
+            dir.display()
+        );
         None
     }
 }
 
 fn check(result: &EvalResult, expected: &Value, what: &str, worst: &mut f64) {
     let s = &result.stats;
-    for (key, ours) in [("rmse", s.rmse), ("mean", s.mean), ("median", s.median), ("std", s.std), ("min", s.min), ("max", s.max), ("sse", s.sse)] {
+    for (key, ours) in [
+        ("rmse", s.rmse),
+        ("mean", s.mean),
+        ("median", s.median),
+        ("std", s.std),
+        ("min", s.min),
+        ("max", s.max),
+        ("sse", s.sse),
+    ] {
         let evo = expected[key].as_f64().unwrap_or_else(|| panic!("{what}: no {key}"));
         let rel = (ours - evo).abs() / evo.abs().max(1e-300);
         *worst = worst.max(rel);
@@ -36,20 +47,47 @@ fn every_fixture_case_matches_evo() {
     let mut worst = 0.0f64;
     let mut cases = 0;
     for (est_name, block) in expected.as_object().unwrap() {
-        let (reference, _) = Trajectory::read_tum_with(dir.join(block["ref"].as_str().unwrap()), StampOrder::AllowRepeats).unwrap();
+        let (reference, _) =
+            Trajectory::read_tum_with(dir.join(block["ref"].as_str().unwrap()), StampOrder::AllowRepeats).unwrap();
         let estimate = Trajectory::read_tum(dir.join(est_name)).unwrap();
         for (case, numbers) in block.as_object().unwrap() {
             let result = match case.as_str() {
                 "ref" => continue,
                 "pairs" => {
                     let r = ape(&reference, &estimate, &ApeOptions::default()).unwrap();
-                    assert_eq!(r.pairs() as u64, numbers.as_u64().unwrap(), "{est_name}: associated poses");
+                    assert_eq!(
+                        r.pairs() as u64,
+                        numbers.as_u64().unwrap(),
+                        "{est_name}: associated poses"
+                    );
                     continue;
                 }
                 "ape_trans_none" => ape(&reference, &estimate, &ApeOptions::default()),
-                "ape_trans_se3" => ape(&reference, &estimate, &ApeOptions { alignment: Alignment::Se3, ..Default::default() }),
-                "ape_trans_sim3" => ape(&reference, &estimate, &ApeOptions { alignment: Alignment::Sim3, ..Default::default() }),
-                "ape_angle_deg_se3" => ape(&reference, &estimate, &ApeOptions { alignment: Alignment::Se3, relation: PoseRelation::RotationAngleDeg, ..Default::default() }),
+                "ape_trans_se3" => ape(
+                    &reference,
+                    &estimate,
+                    &ApeOptions {
+                        alignment: Alignment::Se3,
+                        ..Default::default()
+                    },
+                ),
+                "ape_trans_sim3" => ape(
+                    &reference,
+                    &estimate,
+                    &ApeOptions {
+                        alignment: Alignment::Sim3,
+                        ..Default::default()
+                    },
+                ),
+                "ape_angle_deg_se3" => ape(
+                    &reference,
+                    &estimate,
+                    &ApeOptions {
+                        alignment: Alignment::Se3,
+                        relation: PoseRelation::RotationAngleDeg,
+                        ..Default::default()
+                    },
+                ),
                 rpe_case => {
                     let (relation, delta, unit) = match rpe_case {
                         "rpe_trans_1f" => (PoseRelation::TranslationPart, 1.0, DeltaUnit::Frames),
@@ -59,7 +97,17 @@ fn every_fixture_case_matches_evo() {
                         "rpe_angle_deg_1m" => (PoseRelation::RotationAngleDeg, 1.0, DeltaUnit::Meters),
                         other => panic!("fixture case {other} is not known to this test"),
                     };
-                    rpe(&reference, &estimate, &RpeOptions { alignment: Alignment::Se3, relation, delta, delta_unit: unit, ..Default::default() })
+                    rpe(
+                        &reference,
+                        &estimate,
+                        &RpeOptions {
+                            alignment: Alignment::Se3,
+                            relation,
+                            delta,
+                            delta_unit: unit,
+                            ..Default::default()
+                        },
+                    )
                 }
             }
             .unwrap();

@@ -119,7 +119,10 @@ mod tests {
             let und = cam.undistort_pixel(u, v);
             let p = cam.unproject_undistorted(und.x, und.y, 2.0);
             let back = cam.project(&p).unwrap();
-            assert!((back.x - u).abs() < 1e-8 && (back.y - v).abs() < 1e-8, "{u},{v} -> {back:?}");
+            assert!(
+                (back.x - u).abs() < 1e-8 && (back.y - v).abs() < 1e-8,
+                "{u},{v} -> {back:?}"
+            );
         }
     }
 

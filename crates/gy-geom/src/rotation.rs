@@ -59,7 +59,10 @@ mod tests {
             let from_m = rotation_angle_of_matrix(q.to_rotation_matrix().matrix());
             let tol = 1e-12 * angle.max(1e-300) + 1e-15;
             assert!((from_q - angle).abs() <= tol, "quaternion: {from_q} vs {angle}");
-            assert!((from_m - angle).abs() <= 1e-9 * angle + 1e-15, "matrix: {from_m} vs {angle}");
+            assert!(
+                (from_m - angle).abs() <= 1e-9 * angle + 1e-15,
+                "matrix: {from_m} vs {angle}"
+            );
         }
     }
 

@@ -28,9 +28,7 @@ impl Sim3 {
     /// Apply to a camera-to-world pose the way evo's `PosePath3D.align` does: first the positions
     /// are scaled, then the rigid part is multiplied from the left. The orientation is only rotated.
     pub fn transform_pose(&self, pose: &Se3) -> Se3 {
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
-            self.rotation,
-        ));
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.rotation));
         let t = self.transform_point(&pose.translation.vector);
         Se3::from_parts(Translation3::from(t), rot * pose.rotation)
     }

@@ -11,7 +11,9 @@ pub enum GeometryError {
     SizeMismatch(usize, usize),
     #[error("Umeyama alignment needs at least one point pair")]
     Empty,
-    #[error("degenerate covariance rank: the points are (nearly) collinear or identical, Umeyama alignment is not possible")]
+    #[error(
+        "degenerate covariance rank: the points are (nearly) collinear or identical, Umeyama alignment is not possible"
+    )]
     Degenerate,
 }
 
@@ -45,9 +47,7 @@ pub fn umeyama_alignment(x: &[Vec3], y: &[Vec3], with_scale: bool) -> Result<Sim
         return Err(GeometryError::Degenerate);
     }
     // nalgebra does not sort singular values; the reflection fix must flip the smallest one.
-    let smallest = (0..3)
-        .min_by(|&a, &b| d[a].total_cmp(&d[b]))
-        .unwrap_or(2);
+    let smallest = (0..3).min_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap_or(2);
     let mut s = Mat3::identity();
     if u.determinant() * v_t.determinant() < 0.0 {
         s[(smallest, smallest)] = -1.0;
@@ -76,7 +76,13 @@ mod tests {
 
     fn random_points(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec3> {
         (0..n)
-            .map(|_| Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-1.0..1.0)))
+            .map(|_| {
+                Vec3::new(
+                    rng.gen_range(-2.0..2.0),
+                    rng.gen_range(-2.0..2.0),
+                    rng.gen_range(-1.0..1.0),
+                )
+            })
             .collect()
     }
 
@@ -97,7 +103,10 @@ mod tests {
         assert!((est.scale - truth.scale).abs() < 1e-12);
         let rigid = umeyama_alignment(&x, &y, false).unwrap();
         assert_eq!(rigid.scale, 1.0);
-        assert!((rigid.rotation - truth.rotation).norm() < 1e-12, "rotation is scale-independent");
+        assert!(
+            (rigid.rotation - truth.rotation).norm() < 1e-12,
+            "rotation is scale-independent"
+        );
     }
 
     #[test]
@@ -119,7 +128,10 @@ mod tests {
     fn degenerate_and_mismatched_inputs_are_errors() {
         let x = vec![Vec3::new(1.0, 2.0, 3.0); 5];
         assert_eq!(umeyama_alignment(&x, &x, false), Err(GeometryError::Degenerate));
-        assert_eq!(umeyama_alignment(&x, &x[..2], false), Err(GeometryError::SizeMismatch(5, 2)));
+        assert_eq!(
+            umeyama_alignment(&x, &x[..2], false),
+            Err(GeometryError::SizeMismatch(5, 2))
+        );
         assert_eq!(umeyama_alignment(&[], &[], false), Err(GeometryError::Empty));
     }
 }

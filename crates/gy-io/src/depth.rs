@@ -54,9 +54,8 @@ impl DepthImage {
     /// Save as a 16-bit PNG.
     pub fn save_png(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        let buf: ImageBuffer<Luma<u16>, &[u16]> =
-            ImageBuffer::from_raw(self.width, self.height, self.data.as_slice())
-                .ok_or_else(|| IoError::invalid(path, "depth buffer size does not match its dimensions"))?;
+        let buf: ImageBuffer<Luma<u16>, &[u16]> = ImageBuffer::from_raw(self.width, self.height, self.data.as_slice())
+            .ok_or_else(|| IoError::invalid(path, "depth buffer size does not match its dimensions"))?;
         buf.save_with_format(path, image::ImageFormat::Png)
             .map_err(|source| IoError::Image {
                 path: path.to_path_buf(),
@@ -109,6 +108,9 @@ mod tests {
         let path = dir.path().join("g.png");
         image::GrayImage::new(4, 4).save(&path).unwrap();
         let err = DepthImage::load(&path, 5000.0).unwrap_err().to_string();
-        assert!(err.contains("g.png: depth image must be 16-bit single-channel"), "{err}");
+        assert!(
+            err.contains("g.png: depth image must be 16-bit single-channel"),
+            "{err}"
+        );
     }
 }

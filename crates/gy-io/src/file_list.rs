@@ -47,11 +47,15 @@ pub fn parse_file_list(text: &str, path: &Path) -> Result<Vec<FileListEntry>> {
         if fields.len() < 2 {
             continue;
         }
-        let stamp: f64 = fields[0].parse().map_err(|_| {
-            IoError::parse(path, line_no, format!("timestamp `{}` is not a number", fields[0]))
-        })?;
+        let stamp: f64 = fields[0]
+            .parse()
+            .map_err(|_| IoError::parse(path, line_no, format!("timestamp `{}` is not a number", fields[0])))?;
         if !stamp.is_finite() {
-            return Err(IoError::parse(path, line_no, format!("timestamp `{}` is not finite", fields[0])));
+            return Err(IoError::parse(
+                path,
+                line_no,
+                format!("timestamp `{}` is not finite", fields[0]),
+            ));
         }
         let entry = FileListEntry {
             stamp,
@@ -77,7 +81,7 @@ pub fn parse_file_list(text: &str, path: &Path) -> Result<Vec<FileListEntry>> {
 pub fn associate(first: &[f64], second: &[f64], offset: f64, max_difference: f64) -> Vec<(usize, usize)> {
     debug_assert!(first.windows(2).all(|w| w[0] <= w[1]));
     debug_assert!(second.windows(2).all(|w| w[0] <= w[1]));
-    if !(max_difference > 0.0) {
+    if max_difference.is_nan() || max_difference <= 0.0 {
         return Vec::new();
     }
     let shifted: Vec<f64> = second.iter().map(|b| b + offset).collect();
@@ -148,7 +152,9 @@ mod tests {
         // Two 30 Hz streams with jitter and drop-outs, several offsets and windows.
         let mut state = 12345u64;
         let mut rnd = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         let mut first = Vec::new();
@@ -167,7 +173,11 @@ mod tests {
                 .into_iter()
                 .map(|(i, j)| (first[i], second[j]))
                 .collect();
-            assert_eq!(ours, associate_py(&first, &second, offset, max_diff), "offset {offset} max {max_diff}");
+            assert_eq!(
+                ours,
+                associate_py(&first, &second, offset, max_diff),
+                "offset {offset} max {max_diff}"
+            );
             assert!(!ours.is_empty());
         }
     }

@@ -12,7 +12,10 @@ use std::path::Path;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum YamlValue {
-    Scalar { text: String, quoted: bool },
+    Scalar {
+        text: String,
+        quoted: bool,
+    },
     Sequence(Vec<String>),
     /// A mapping; its children follow as their own flattened entries.
     Mapping,
@@ -39,10 +42,7 @@ impl YamlDoc {
     pub fn parse(text: &str, path: &Path) -> Result<YamlDoc, IoError> {
         Parser {
             path,
-            lines: text
-                .split('\n')
-                .map(|l| l.strip_suffix('\r').unwrap_or(l))
-                .collect(),
+            lines: text.split('\n').map(|l| l.strip_suffix('\r').unwrap_or(l)).collect(),
             pos: 0,
         }
         .parse()
@@ -140,7 +140,9 @@ impl Parser<'_> {
             let mut value = content[colon + 1..].trim();
             if value.starts_with("!!") {
                 // A tag such as `!!opencv-matrix`; the structure that follows is what matters.
-                value = value.split_once(char::is_whitespace).map_or("", |(_, rest)| rest.trim());
+                value = value
+                    .split_once(char::is_whitespace)
+                    .map_or("", |(_, rest)| rest.trim());
             }
             let value = if value.is_empty() {
                 stack.push((indent, key.clone()));
@@ -211,7 +213,10 @@ mod tests {
             YamlValue::Sequence(vec!["0.99".into(), "0.01".into(), "0.02".into(), "1.0".into()])
         );
         assert_eq!(doc.get("ORBextractor.nFeatures").unwrap().line, 14);
-        assert_eq!(doc.get("list").unwrap().value, YamlValue::Sequence(vec!["1".into(), "two".into()]));
+        assert_eq!(
+            doc.get("list").unwrap().value,
+            YamlValue::Sequence(vec!["1".into(), "two".into()])
+        );
     }
 
     #[test]

@@ -74,7 +74,11 @@ impl Reader<'_> {
             None => Ok(None),
             Some(e) => match &e.value {
                 YamlValue::Scalar { text, .. } => Ok(Some((text.clone(), e.line))),
-                _ => Err(IoError::parse(self.path, e.line, format!("`{key}` must be a single value"))),
+                _ => Err(IoError::parse(
+                    self.path,
+                    e.line,
+                    format!("`{key}` must be a single value"),
+                )),
             },
         }
     }
@@ -85,7 +89,11 @@ impl Reader<'_> {
         };
         match text.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(Some(v)),
-            _ => Err(IoError::parse(self.path, line, format!("`{key}`: `{text}` is not a finite number"))),
+            _ => Err(IoError::parse(
+                self.path,
+                line,
+                format!("`{key}`: `{text}` is not a finite number"),
+            )),
         }
     }
 
@@ -103,7 +111,11 @@ impl Reader<'_> {
         };
         if v < 0.0 || v.fract() != 0.0 || v > u32::MAX as f64 {
             let line = self.doc.get(key).map_or(0, |e| e.line);
-            return Err(IoError::parse(self.path, line, format!("`{key}` must be a non-negative integer, found {v}")));
+            return Err(IoError::parse(
+                self.path,
+                line,
+                format!("`{key}` must be a non-negative integer, found {v}"),
+            ));
         }
         Ok(Some(v as u32))
     }
@@ -120,7 +132,11 @@ impl Reader<'_> {
             Ok(value)
         } else {
             let line = self.doc.get(key).map_or(0, |e| e.line);
-            Err(IoError::parse(self.path, line, format!("`{key}` must be positive, found {value}")))
+            Err(IoError::parse(
+                self.path,
+                line,
+                format!("`{key}` must be positive, found {value}"),
+            ))
         }
     }
 }
@@ -140,7 +156,11 @@ impl Settings {
         };
         let v1 = r.scalar("File.version")?.is_some_and(|(v, _)| v == "1.0")
             || r.doc.entries.iter().any(|e| e.key.starts_with("Camera1."));
-        let format = if v1 { SettingsFormat::OrbSlam3 } else { SettingsFormat::OrbSlam2 };
+        let format = if v1 {
+            SettingsFormat::OrbSlam3
+        } else {
+            SettingsFormat::OrbSlam2
+        };
         if let Some((kind, line)) = r.scalar("Camera.type")? {
             if kind != "PinHole" {
                 return Err(IoError::parse(
@@ -172,7 +192,11 @@ impl Settings {
         };
         let (bf, th_depth, depth_map_factor) = if v1 {
             let b = r.positive("Stereo.b", r.required_f64("Stereo.b")?)?;
-            (b * fx, r.required_f64("Stereo.ThDepth")?, r.required_f64("RGBD.DepthMapFactor")?)
+            (
+                b * fx,
+                r.required_f64("Stereo.ThDepth")?,
+                r.required_f64("RGBD.DepthMapFactor")?,
+            )
         } else {
             (
                 r.positive("Camera.bf", r.required_f64("Camera.bf")?)?,
@@ -190,9 +214,13 @@ impl Settings {
             ini_th_fast: r.u32("ORBextractor.iniThFAST")?.unwrap_or(defaults.ini_th_fast),
             min_th_fast: r.u32("ORBextractor.minThFAST")?.unwrap_or(defaults.min_th_fast),
         };
-        if !(orb.scale_factor > 1.0) {
+        if orb.scale_factor <= 1.0 {
             let line = r.doc.get("ORBextractor.scaleFactor").map_or(0, |e| e.line);
-            return Err(IoError::parse(path, line, "`ORBextractor.scaleFactor` must be greater than 1"));
+            return Err(IoError::parse(
+                path,
+                line,
+                "`ORBextractor.scaleFactor` must be greater than 1",
+            ));
         }
         if orb.n_levels == 0 {
             let line = r.doc.get("ORBextractor.nLevels").map_or(0, |e| e.line);
@@ -202,7 +230,7 @@ impl Settings {
             Some(f) if f > 0.0 => f,
             _ => 30.0, // ORB-SLAM2's own fallback for a missing or zero fps.
         };
-        let rgb = r.f64("Camera.RGB")?.map_or(true, |v| v != 0.0);
+        let rgb = r.f64("Camera.RGB")? != Some(0.0);
         Ok(Settings {
             format,
             camera,
@@ -238,7 +266,13 @@ impl Settings {
                 516.469215,
                 318.643040,
                 255.313989,
-                Distortion { k1: 0.262383, k2: -0.953104, p1: -0.005358, p2: 0.002628, k3: 1.163314 },
+                Distortion {
+                    k1: 0.262383,
+                    k2: -0.953104,
+                    p1: -0.005358,
+                    p2: 0.002628,
+                    k3: 1.163314,
+                },
                 0.07732 * 517.306408,
                 5000.0,
             ),
@@ -248,12 +282,26 @@ impl Settings {
                 521.007327,
                 325.141442,
                 249.701764,
-                Distortion { k1: 0.231222, k2: -0.784899, p1: -0.003257, p2: -0.000105, k3: 0.917205 },
+                Distortion {
+                    k1: 0.231222,
+                    k2: -0.784899,
+                    p1: -0.003257,
+                    p2: -0.000105,
+                    k3: 0.917205,
+                },
                 40.0,
                 5208.0,
             ),
             // ORB-SLAM3 v1.0 Examples/RGB-D/TUM3.yaml: Stereo.b 0.0747, no distortion.
-            "TUM3" => (535.4, 539.2, 320.1, 247.6, Distortion::default(), 0.0747 * 535.4, 5000.0),
+            "TUM3" => (
+                535.4,
+                539.2,
+                320.1,
+                247.6,
+                Distortion::default(),
+                0.0747 * 535.4,
+                5000.0,
+            ),
             _ => return None,
         };
         Some(Settings {
@@ -283,7 +331,10 @@ impl Settings {
             return Settings::load(&path);
         }
         Settings::preset(spec).ok_or_else(|| {
-            IoError::invalid(&path, format!("no such settings file, nor a preset ({})", Settings::PRESETS.join(", ")))
+            IoError::invalid(
+                &path,
+                format!("no such settings file, nor a preset ({})", Settings::PRESETS.join(", ")),
+            )
         })
     }
 
@@ -292,7 +343,17 @@ impl Settings {
         let c = &self.camera;
         let d = &c.distortion;
         let mut s = String::from("%YAML:1.0\n\nFile.version: \"1.0\"\n\nCamera.type: \"PinHole\"\n\n");
-        for (k, v) in [("fx", c.fx), ("fy", c.fy), ("cx", c.cx), ("cy", c.cy), ("k1", d.k1), ("k2", d.k2), ("p1", d.p1), ("p2", d.p2), ("k3", d.k3)] {
+        for (k, v) in [
+            ("fx", c.fx),
+            ("fy", c.fy),
+            ("cx", c.cx),
+            ("cy", c.cy),
+            ("k1", d.k1),
+            ("k2", d.k2),
+            ("p1", d.p1),
+            ("p2", d.p2),
+            ("k3", d.k3),
+        ] {
             let _ = writeln!(s, "Camera1.{k}: {}", yaml_float(v));
         }
         let _ = write!(
@@ -323,7 +384,11 @@ impl Settings {
 /// A float that OpenCV reads back as a float (always with a decimal point), at full precision.
 fn yaml_float(v: f64) -> String {
     let s = format!("{v}");
-    if s.contains('.') { s } else { format!("{s}.0") }
+    if s.contains('.') {
+        s
+    } else {
+        format!("{s}.0")
+    }
 }
 
 #[cfg(test)]
@@ -353,7 +418,10 @@ mod tests {
     fn reads_orbslam3_v1_layout() {
         let s = parse(ORBSLAM3_TUM3).unwrap();
         assert_eq!(s.format, SettingsFormat::OrbSlam3);
-        assert_eq!((s.camera.fx, s.camera.fy, s.camera.cx, s.camera.cy), (535.4, 539.2, 320.1, 247.6));
+        assert_eq!(
+            (s.camera.fx, s.camera.fy, s.camera.cx, s.camera.cy),
+            (535.4, 539.2, 320.1, 247.6)
+        );
         assert!((s.baseline() - 0.0747).abs() < 1e-15);
         assert_eq!(s.depth_map_factor, 5000.0);
         assert_eq!(s, Settings::preset("tum3").unwrap());
@@ -376,15 +444,30 @@ mod tests {
     #[test]
     fn missing_and_bad_keys_are_named() {
         let no_fx = ORBSLAM3_TUM3.replace("Camera1.fx: 535.4\n", "");
-        assert_eq!(parse(&no_fx).unwrap_err().to_string(), "cam.yaml: missing required key `Camera1.fx`");
+        assert_eq!(
+            parse(&no_fx).unwrap_err().to_string(),
+            "cam.yaml: missing required key `Camera1.fx`"
+        );
         let no_bf = ORBSLAM2_TUM1.replace("Camera.bf: 40.0\n", "");
-        assert_eq!(parse(&no_bf).unwrap_err().to_string(), "cam.yaml: missing required key `Camera.bf`");
+        assert_eq!(
+            parse(&no_bf).unwrap_err().to_string(),
+            "cam.yaml: missing required key `Camera.bf`"
+        );
         let bad = ORBSLAM2_TUM1.replace("Camera.cx: 318.643040", "Camera.cx: abc");
-        assert_eq!(parse(&bad).unwrap_err().to_string(), "cam.yaml:6: `Camera.cx`: `abc` is not a finite number");
+        assert_eq!(
+            parse(&bad).unwrap_err().to_string(),
+            "cam.yaml:6: `Camera.cx`: `abc` is not a finite number"
+        );
         let fisheye = ORBSLAM3_TUM3.replace("\"PinHole\"", "\"KannalaBrandt8\"");
-        assert!(parse(&fisheye).unwrap_err().to_string().starts_with("cam.yaml:5: `Camera.type: KannalaBrandt8` is not supported"));
+        assert!(parse(&fisheye)
+            .unwrap_err()
+            .to_string()
+            .starts_with("cam.yaml:5: `Camera.type: KannalaBrandt8` is not supported"));
         let frac = ORBSLAM3_TUM3.replace("nLevels: 8", "nLevels: 8.5");
-        assert!(parse(&frac).unwrap_err().to_string().contains("`ORBextractor.nLevels` must be a non-negative integer"));
+        assert!(parse(&frac)
+            .unwrap_err()
+            .to_string()
+            .contains("`ORBextractor.nLevels` must be a non-negative integer"));
     }
 
     #[test]

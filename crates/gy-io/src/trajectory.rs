@@ -123,19 +123,21 @@ impl Trajectory {
                     return Err(IoError::parse(
                         path,
                         line_no,
-                        format!(
-                            "timestamps must increase: {stamp} follows {prev} (line {prev_line})"
-                        ),
+                        format!("timestamps must increase: {stamp} follows {prev} (line {prev_line})"),
                     ));
                 }
             }
             previous = Some((stamp, line_no));
             let q = Quaternion::new(v[7], v[4], v[5], v[6]);
-            if !(q.norm() >= MIN_QUATERNION_NORM) {
+            // The components are finite (checked above), so the norm is too.
+            if q.norm() < MIN_QUATERNION_NORM {
                 return Err(IoError::parse(
                     path,
                     line_no,
-                    format!("quaternion ({}, {}, {}, {}) has (near) zero norm", v[4], v[5], v[6], v[7]),
+                    format!(
+                        "quaternion ({}, {}, {}, {}) has (near) zero norm",
+                        v[4], v[5], v[6], v[7]
+                    ),
                 ));
             }
             traj.stamps.push(stamp);
@@ -156,11 +158,7 @@ impl Trajectory {
         for (stamp, pose) in self.stamps.iter().zip(&self.poses) {
             let t = pose.translation.vector;
             let q = pose.rotation.quaternion();
-            let _ = writeln!(
-                out,
-                "{stamp} {} {} {} {} {} {} {}",
-                t.x, t.y, t.z, q.i, q.j, q.k, q.w
-            );
+            let _ = writeln!(out, "{stamp} {} {} {} {} {} {} {}", t.x, t.y, t.z, q.i, q.j, q.k, q.w);
         }
         out
     }
@@ -188,7 +186,8 @@ mod tests {
 
     #[test]
     fn tolerates_comments_blank_lines_crlf_and_tabs() {
-        let text = "# ground truth\r\n\r\n1.0 1 2 3 0 0 0 1\r\n  \n2.5\t4  5 6 0 0 0.7071067811865476 0.7071067811865476\n";
+        let text =
+            "# ground truth\r\n\r\n1.0 1 2 3 0 0 0 1\r\n  \n2.5\t4  5 6 0 0 0.7071067811865476 0.7071067811865476\n";
         let t = parse(text).unwrap();
         assert_eq!(t.stamps, vec![1.0, 2.5]);
         assert_eq!(t.poses[1].translation.vector, Vec3::new(4.0, 5.0, 6.0));

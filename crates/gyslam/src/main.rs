@@ -1,1 +1,37 @@
-fn main(){}
+//! `gyslam`: the command-line front end. Thin by design: argument parsing, wiring and reports;
+//! the work happens in the library crates.
+
+mod cli;
+mod commands;
+mod exit;
+
+use clap::Parser;
+
+fn main() {
+    let cli = cli::Cli::parse();
+    let result = match cli.command {
+        cli::Command::Eval { metric } => commands::eval::run(metric),
+        cli::Command::Demo(args) => commands::demo::run(args),
+    };
+    if let Err(err) = result {
+        eprintln!("error: {}", one_line(&err));
+        std::process::exit(exit::code_for(&err));
+    }
+}
+
+/// The cause chain on one line, joined by ": ", without repeating a cause that an outer
+/// message already quotes (some errors print their source in their own message).
+fn one_line(err: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line.replace('\n', " ")
+}

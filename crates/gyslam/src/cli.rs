@@ -1,0 +1,131 @@
+//! Command-line interface definitions (clap).
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "gyslam",
+    version,
+    about = "Dynamic-scene semantic RGB-D SLAM (GY-SLAM) and its evaluation tools"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Evaluate an estimated trajectory against a reference, as evo does.
+    Eval {
+        #[command(subcommand)]
+        metric: EvalCommand,
+    },
+    /// Run the embedded demo (an evaluation of a shipped trajectory pair).
+    Demo(DemoArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum EvalCommand {
+    /// Absolute pose error (evo_ape).
+    Ape(ApeArgs),
+    /// Relative pose error (evo_rpe).
+    Rpe(RpeArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RelationArg {
+    /// Translation part (m).
+    Trans,
+    /// Rotation angle (degrees).
+    #[value(name = "angle_deg")]
+    AngleDeg,
+    /// Rotation angle (radians).
+    #[value(name = "angle_rad")]
+    AngleRad,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DeltaUnitArg {
+    /// Frames (poses) apart.
+    F,
+    /// Metres of travelled path apart.
+    M,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PlotModeArg {
+    Auto,
+    Xy,
+    Xz,
+    Yz,
+}
+
+/// Options shared by `eval ape` and `eval rpe`.
+#[derive(Debug, Args)]
+pub struct CommonEvalArgs {
+    /// Reference trajectory (TUM format); repeated timestamps, as in TUM ground truth, are kept.
+    #[arg(value_name = "REF")]
+    pub reference: PathBuf,
+    /// Estimated trajectory (TUM format, strictly increasing timestamps).
+    #[arg(value_name = "EST")]
+    pub estimate: PathBuf,
+    /// Align the estimate to the reference (SE(3) Umeyama; with -s: Sim(3)).
+    #[arg(short = 'a', long)]
+    pub align: bool,
+    /// Correct the scale (with -a: Sim(3) alignment; alone: scale only).
+    #[arg(short = 's', long)]
+    pub correct_scale: bool,
+    /// Pose relation the error is computed on.
+    #[arg(short = 'r', long, value_enum, default_value = "trans")]
+    pub relation: RelationArg,
+    /// Maximum timestamp difference for associating poses (s).
+    #[arg(long, value_name = "S", default_value_t = gy_eval::sync::DEFAULT_T_MAX_DIFF, allow_negative_numbers = true)]
+    pub t_max_diff: f64,
+    /// Offset added to the estimate's timestamps for association (s).
+    #[arg(long, value_name = "S", default_value_t = 0.0, allow_negative_numbers = true)]
+    pub t_offset: f64,
+    /// Print one JSON object (rmse, mean, median, std, min, max, sse, pairs, ...) instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write a PNG plot: trajectories coloured by error, and the error over time.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
+    /// Which axes the trajectory plot shows.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub plot_mode: PlotModeArg,
+    /// Write the whole estimate, transformed by the alignment, as a TUM file.
+    #[arg(long, value_name = "FILE")]
+    pub save_aligned: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct ApeArgs {
+    #[command(flatten)]
+    pub common: CommonEvalArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct RpeArgs {
+    #[command(flatten)]
+    pub common: CommonEvalArgs,
+    /// Distance between the poses of a pair, in --delta-unit.
+    #[arg(short = 'd', long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub delta: f64,
+    /// Unit of --delta: f (frames) or m (metres of travelled path).
+    #[arg(short = 'u', long, value_enum, default_value = "f")]
+    pub delta_unit: DeltaUnitArg,
+    /// Use all pairs at distance delta, not only consecutive ones.
+    #[arg(long)]
+    pub all_pairs: bool,
+    /// Choose the pairs on the reference's poses (evo's default: the estimate's).
+    #[arg(long)]
+    pub pairs_from_reference: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Folder for the demo's outputs (plots, aligned trajectory).
+    #[arg(long, default_value = "demo_out")]
+    pub out: PathBuf,
+}

@@ -1,0 +1,126 @@
+//! `gyslam eval ape|rpe`.
+
+use crate::cli::{ApeArgs, CommonEvalArgs, DeltaUnitArg, EvalCommand, PlotModeArg, RelationArg, RpeArgs};
+use crate::exit::BadInput;
+use anyhow::{Context, Result};
+use gy_eval::plot::{plot_result, PlotMode, PlotOptions};
+use gy_eval::report::{text_table, JsonReport};
+use gy_eval::{Alignment, ApeOptions, DeltaUnit, EvalResult, PoseRelation, RpeOptions, SyncOptions};
+use gy_io::{StampOrder, Trajectory};
+use std::path::Path;
+
+pub fn run(command: EvalCommand) -> Result<()> {
+    match command {
+        EvalCommand::Ape(args) => ape(args),
+        EvalCommand::Rpe(args) => rpe(args),
+    }
+}
+
+fn relation(r: RelationArg) -> PoseRelation {
+    match r {
+        RelationArg::Trans => PoseRelation::TranslationPart,
+        RelationArg::AngleDeg => PoseRelation::RotationAngleDeg,
+        RelationArg::AngleRad => PoseRelation::RotationAngleRad,
+    }
+}
+
+/// Read the reference (repeated stamps allowed, with a warning) and the estimate (strict).
+pub fn read_pair(reference: &Path, estimate: &Path) -> Result<(Trajectory, Trajectory)> {
+    let (r, repeated) =
+        Trajectory::read_tum_with(reference, StampOrder::AllowRepeats).context("reading the reference")?;
+    if let Some(first) = repeated.first() {
+        eprintln!(
+            "warning: {}: {} pose(s) repeat the previous timestamp (first at line {first}); kept, as evo does",
+            reference.display(),
+            repeated.len()
+        );
+    }
+    let e = Trajectory::read_tum(estimate).context("reading the estimate")?;
+    Ok((r, e))
+}
+
+fn sync_options(c: &CommonEvalArgs) -> Result<SyncOptions> {
+    if !c.t_max_diff.is_finite() || c.t_max_diff < 0.0 {
+        return Err(BadInput(format!(
+            "--t-max-diff must be a non-negative number, got {}",
+            c.t_max_diff
+        ))
+        .into());
+    }
+    if !c.t_offset.is_finite() {
+        return Err(BadInput(format!("--t-offset must be a finite number, got {}", c.t_offset)).into());
+    }
+    Ok(SyncOptions {
+        max_diff: c.t_max_diff,
+        offset: c.t_offset,
+    })
+}
+
+fn ape(args: ApeArgs) -> Result<()> {
+    let c = &args.common;
+    let (reference, estimate) = read_pair(&c.reference, &c.estimate)?;
+    let opts = ApeOptions {
+        sync: sync_options(c)?,
+        alignment: Alignment::from_flags(c.align, c.correct_scale),
+        relation: relation(c.relation),
+    };
+    let result = gy_eval::ape(&reference, &estimate, &opts).context("APE")?;
+    finish(&result, c, &estimate)
+}
+
+fn rpe(args: RpeArgs) -> Result<()> {
+    let c = &args.common;
+    let (reference, estimate) = read_pair(&c.reference, &c.estimate)?;
+    let opts = RpeOptions {
+        sync: sync_options(c)?,
+        alignment: Alignment::from_flags(c.align, c.correct_scale),
+        relation: relation(c.relation),
+        delta: args.delta,
+        delta_unit: match args.delta_unit {
+            DeltaUnitArg::F => DeltaUnit::Frames,
+            DeltaUnitArg::M => DeltaUnit::Meters,
+        },
+        all_pairs: args.all_pairs,
+        pairs_from_reference: args.pairs_from_reference,
+        ..RpeOptions::default()
+    };
+    let result = gy_eval::rpe(&reference, &estimate, &opts).context("RPE")?;
+    finish(&result, c, &estimate)
+}
+
+/// Print the result and write the optional plot and aligned trajectory.
+pub fn finish(result: &EvalResult, c: &CommonEvalArgs, estimate: &Trajectory) -> Result<()> {
+    if c.json {
+        println!("{}", serde_json::to_string(&JsonReport::new(result))?);
+    } else {
+        print!("{}", text_table(result));
+    }
+    if let Some(path) = &c.plot {
+        let mode = match c.plot_mode {
+            PlotModeArg::Auto => PlotMode::Auto,
+            PlotModeArg::Xy => PlotMode::Xy,
+            PlotModeArg::Xz => PlotMode::Xz,
+            PlotModeArg::Yz => PlotMode::Yz,
+        };
+        plot_result(
+            result,
+            path,
+            &PlotOptions {
+                mode,
+                ..Default::default()
+            },
+        )
+        .context("writing the plot")?;
+    }
+    if let Some(path) = &c.save_aligned {
+        let poses = estimate
+            .poses
+            .iter()
+            .map(|p| result.transform.transform_pose(p))
+            .collect();
+        Trajectory::new(estimate.stamps.clone(), poses)
+            .write_tum(path)
+            .context("saving the aligned estimate")?;
+    }
+    Ok(())
+}
