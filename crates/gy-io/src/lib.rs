@@ -20,7 +20,7 @@ pub mod trajectory;
 
 pub use depth::DepthImage;
 pub use error::IoError;
-pub use sequence::{Frame, FrameRef, SequenceOptions, TumSequence};
+pub use sequence::{Frame, FrameRef, Frames, SequenceOptions, TumSequence};
 pub use settings::{OrbExtractorSettings, Settings, SettingsFormat};
 pub use trajectory::{StampOrder, Trajectory};
 

@@ -184,11 +184,46 @@ impl TumSequence {
         })
     }
 
-    /// Frames in order, each decoded only when the iterator reaches it.
-    pub fn frames(&self) -> impl Iterator<Item = Result<Frame>> + '_ {
-        (0..self.len()).map(move |i| self.load_frame(i))
+    /// Frames in order, each decoded only when the iterator reaches it (skipping with `nth` or
+    /// `skip` decodes nothing).
+    pub fn frames(&self) -> Frames<'_> {
+        Frames {
+            sequence: self,
+            next: 0,
+        }
     }
 }
+
+/// Iterator over the frames of a [`TumSequence`], decoding lazily.
+#[derive(Debug, Clone)]
+pub struct Frames<'a> {
+    sequence: &'a TumSequence,
+    next: usize,
+}
+
+impl Iterator for Frames<'_> {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.next >= self.sequence.len() {
+            return None;
+        }
+        self.next += 1;
+        Some(self.sequence.load_frame(self.next - 1))
+    }
+
+    fn nth(&mut self, n: usize) -> Option<Self::Item> {
+        self.next = self.next.saturating_add(n).min(self.sequence.len());
+        self.next()
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let left = self.sequence.len() - self.next;
+        (left, Some(left))
+    }
+}
+
+impl ExactSizeIterator for Frames<'_> {}
 
 #[cfg(test)]
 mod tests {
@@ -253,6 +288,9 @@ mod tests {
         let seq = TumSequence::open(dir.path(), SequenceOptions::default()).unwrap();
         let err = seq.load_frame(1).unwrap_err().to_string();
         assert!(err.contains("rgb/10.033333.png"), "{err}");
+        // Skipping past the broken frame decodes nothing, so it is no error.
+        assert!(seq.frames().nth(2).unwrap().is_ok());
+        assert_eq!(seq.frames().skip(1).len(), 2);
         let err = TumSequence::open(dir.path().join("nope"), SequenceOptions::default()).unwrap_err();
         assert!(err.to_string().contains("nope: not a sequence folder"));
     }
