@@ -7,13 +7,9 @@ use std::fmt::Write as _;
 /// The JSON object of `gyslam eval ape|rpe --json`.
 #[derive(Debug, Serialize)]
 pub struct JsonReport {
-    pub rmse: f64,
-    pub mean: f64,
-    pub median: f64,
-    pub std: f64,
-    pub min: f64,
-    pub max: f64,
-    pub sse: f64,
+    /// rmse, mean, median, std, min, max, sse.
+    #[serde(flatten)]
+    pub stats: crate::Statistics,
     /// APE: poses associated; RPE: pose pairs compared.
     pub pairs: usize,
     pub metric: &'static str,
@@ -26,15 +22,8 @@ pub struct JsonReport {
 
 impl JsonReport {
     pub fn new(r: &EvalResult) -> Self {
-        let s = &r.stats;
         JsonReport {
-            rmse: s.rmse,
-            mean: s.mean,
-            median: s.median,
-            std: s.std,
-            min: s.min,
-            max: s.max,
-            sse: s.sse,
+            stats: r.stats,
             pairs: r.pairs(),
             metric: match r.metric {
                 crate::Metric::Ape => "ape",

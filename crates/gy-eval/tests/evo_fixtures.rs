@@ -4,20 +4,6 @@
 use gy_eval::{ape, rpe, Alignment, ApeOptions, DeltaUnit, EvalResult, PoseRelation, RpeOptions};
 use gy_io::{StampOrder, Trajectory};
 use serde_json::Value;
-use std::path::PathBuf;
-
-fn fixture_dir() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/eval");
-    if dir.join("expected.json").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: {} not found (the shared reference data is absent)",
-            dir.display()
-        );
-        None
-    }
-}
 
 fn check(result: &EvalResult, expected: &Value, what: &str, worst: &mut f64) {
     let s = &result.stats;
@@ -42,7 +28,9 @@ fn check(result: &EvalResult, expected: &Value, what: &str, worst: &mut f64) {
 
 #[test]
 fn every_fixture_case_matches_evo() {
-    let Some(dir) = fixture_dir() else { return };
+    let Some(dir) = gy_testdata::shared("fixtures/eval") else {
+        return;
+    };
     let expected: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
     let mut worst = 0.0f64;
     let mut cases = 0;

@@ -3,26 +3,10 @@
 use gy_io::depth::TUM_DEPTH_FACTOR;
 use gy_io::file_list::read_file_list;
 use gy_io::{DepthImage, SequenceOptions, Settings, SettingsFormat, TumSequence};
-use std::path::PathBuf;
-
-fn shared_data(name: &str) -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(name);
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: {} not found (the shared reference data is absent)",
-            dir.display()
-        );
-        None
-    }
-}
 
 #[test]
 fn real_tum_depth_frame_reads_in_metres() {
-    let Some(dir) = shared_data("tum_fr3_frame") else {
+    let Some(dir) = gy_testdata::shared("data/tum_fr3_frame") else {
         return;
     };
     let depth = DepthImage::load(dir.join("TUM_depth.png"), TUM_DEPTH_FACTOR).unwrap();
@@ -38,7 +22,7 @@ fn real_tum_depth_frame_reads_in_metres() {
 
 #[test]
 fn icl_sequence_associates_like_its_associations_file() {
-    let Some(dir) = shared_data("icl_livingroom1_micro") else {
+    let Some(dir) = gy_testdata::shared("data/icl_livingroom1_micro") else {
         return;
     };
     let seq = TumSequence::open(&dir, SequenceOptions::default()).unwrap();

@@ -1,7 +1,7 @@
 //! The `gyslam eval` and `gyslam demo` command-line contract, run as a user would run it.
 
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 fn gyslam(args: &[&str]) -> Output {
@@ -9,19 +9,6 @@ fn gyslam(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("gyslam runs")
-}
-
-fn fixtures() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/eval");
-    if dir.join("expected.json").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: {} not found (the shared reference data is absent)",
-            dir.display()
-        );
-        None
-    }
 }
 
 fn json_of(out: &Output) -> Value {
@@ -38,7 +25,9 @@ fn assert_close(ours: &Value, evo: &Value, what: &str) {
 
 #[test]
 fn ape_and_rpe_json_reproduce_evo() {
-    let Some(dir) = fixtures() else { return };
+    let Some(dir) = gy_testdata::shared("fixtures/eval") else {
+        return;
+    };
     let expected: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
     let p = |f: &str| dir.join(f).to_string_lossy().into_owned();
     let (gt, est) = (p("fr2_desk_groundtruth.txt"), p("fr2_desk_ORB.txt"));
@@ -99,7 +88,9 @@ fn ape_and_rpe_json_reproduce_evo() {
 
 #[test]
 fn table_plot_and_aligned_trajectory() {
-    let Some(dir) = fixtures() else { return };
+    let Some(dir) = gy_testdata::shared("fixtures/eval") else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let png = tmp.path().join("ape.png");
     let aligned = tmp.path().join("aligned.txt");
@@ -169,53 +160,55 @@ fn bad_input_exits_2_with_one_line() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let good = file(d, "good.txt", GOOD);
-    for metric in ["ape", "rpe"] {
-        let missing = d.join("missing.txt").to_string_lossy().into_owned();
-        assert_bad_input(&["eval", metric, &good, &missing], "missing.txt");
-        let malformed = file(d, "malformed.txt", "1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 1\n");
-        assert_bad_input(
-            &["eval", metric, &good, &malformed],
+    // (file name, content, what the error must say); each is given as the estimate.
+    let cases = [
+        (
+            "malformed.txt",
+            "1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 1\n",
             "malformed.txt:2: expected 8 values",
-        );
-        let not_number = file(d, "word.txt", "1.0 0 0 0 0 0 0 1\n2.0 1 zero 0 0 0 0 1\n");
-        assert_bad_input(
-            &["eval", metric, &good, &not_number],
+        ),
+        (
+            "word.txt",
+            "1.0 0 0 0 0 0 0 1\n2.0 1 zero 0 0 0 0 1\n",
             "word.txt:2: ty: `zero` is not a number",
-        );
-        let backwards = file(
-            d,
+        ),
+        (
             "backwards.txt",
             "1.0 0 0 0 0 0 0 1\n3.0 1 0 0 0 0 0 1\n2.0 1 1 0 0 0 0 1\n",
-        );
-        assert_bad_input(
-            &["eval", metric, &good, &backwards],
             "backwards.txt:3: timestamps must increase",
-        );
-        assert_bad_input(
-            &["eval", metric, &backwards, &good],
-            "backwards.txt:3: timestamps must increase",
-        );
-        let repeated = file(
-            d,
+        ),
+        (
             "repeated.txt",
             "1.0 0 0 0 0 0 0 1\n1.0 1 0 0 0 0 0 1\n2.0 1 1 0 0 0 0 1\n",
-        );
-        assert_bad_input(
-            &["eval", metric, &good, &repeated],
             "repeated.txt:2: timestamps must increase",
-        );
-        let later = file(d, "later.txt", "100.0 0 0 0 0 0 0 1\n101.0 1 0 0 0 0 0 1\n");
-        assert_bad_input(&["eval", metric, &good, &later], "found no matching timestamps");
-        let zero_q = file(d, "zeroq.txt", "1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 0\n");
-        assert_bad_input(
-            &["eval", metric, &good, &zero_q],
+        ),
+        (
+            "later.txt",
+            "100.0 0 0 0 0 0 0 1\n101.0 1 0 0 0 0 0 1\n",
+            "found no matching timestamps",
+        ),
+        (
+            "zeroq.txt",
+            "1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 0\n",
             "zeroq.txt:2: quaternion (0, 0, 0, 0) has (near) zero norm",
-        );
-        let empty = file(d, "empty.txt", "# nothing here\n\n");
-        assert_bad_input(&["eval", metric, &good, &empty], "empty.txt: trajectory has no poses");
-        assert_bad_input(&["eval", metric, &empty, &good], "empty.txt: trajectory has no poses");
-        let dir_path = d.to_string_lossy().into_owned();
+        ),
+        ("empty.txt", "# nothing here\n\n", "empty.txt: trajectory has no poses"),
+    ];
+    let missing = d.join("missing.txt").to_string_lossy().into_owned();
+    let dir_path = d.to_string_lossy().into_owned();
+    for metric in ["ape", "rpe"] {
+        assert_bad_input(&["eval", metric, &good, &missing], "missing.txt");
+        assert_bad_input(&["eval", metric, &missing, &good], "missing.txt");
         assert_bad_input(&["eval", metric, &good, &dir_path], &dir_path);
+        for (name, content, needle) in cases {
+            let bad = file(d, name, content);
+            assert_bad_input(&["eval", metric, &good, &bad], needle);
+        }
+        // As the reference, the same files fail alike, except that a repeated stamp is allowed.
+        for (name, content, needle) in cases.iter().filter(|c| c.0 != "repeated.txt" && c.0 != "later.txt") {
+            let bad = file(d, name, content);
+            assert_bad_input(&["eval", metric, &bad, &good], needle);
+        }
     }
     // Degenerate alignment: all poses at one point.
     let still = file(
