@@ -23,6 +23,72 @@ pub enum Command {
     },
     /// Run the embedded demo (an evaluation of a shipped trajectory pair).
     Demo(DemoArgs),
+    /// ORB features.
+    Orb {
+        #[command(subcommand)]
+        command: OrbCommand,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        command: BenchCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum OrbCommand {
+    /// Extract ORB features from an image (ORB-SLAM's extractor).
+    Extract(OrbExtractArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Time ORB extraction over every image of a folder.
+    Orb(BenchOrbArgs),
+}
+
+/// Extractor settings shared by `orb extract` and `bench orb`.
+#[derive(Debug, Args)]
+pub struct OrbSettingsArgs {
+    /// Number of features (overrides the settings file's ORBextractor.nFeatures).
+    #[arg(long, value_name = "N")]
+    pub features: Option<u32>,
+    /// ORB-SLAM2/3 settings file (or preset TUM1/TUM2/TUM3) giving ORBextractor.*.
+    #[arg(long, value_name = "FILE")]
+    pub settings: Option<String>,
+    /// Threads to spread the pyramid levels over (1 = the calling thread only).
+    #[arg(long, value_name = "T", default_value_t = 1)]
+    pub threads: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct OrbExtractArgs {
+    /// Image file (PNG, JPEG, ...); colour is converted to grey.
+    #[arg(value_name = "IMAGE")]
+    pub image: PathBuf,
+    #[command(flatten)]
+    pub orb: OrbSettingsArgs,
+    /// Grey or binary PNG of the image's size: no feature where it is non-zero.
+    #[arg(long, value_name = "MASK.png")]
+    pub mask: Option<PathBuf>,
+    /// Print {"keypoints": [...], "descriptors": [...]} as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the image with the keypoints drawn (circle = patch size, radius = orientation).
+    #[arg(long, value_name = "OUT.png")]
+    pub draw: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchOrbArgs {
+    /// Folder of images (every PNG/JPEG in it, sorted by name).
+    #[arg(long, value_name = "DIR")]
+    pub images: PathBuf,
+    #[command(flatten)]
+    pub orb: OrbSettingsArgs,
+    /// Print {"ms_per_frame_median", "ms_per_frame_p90", "features_mean", ...} as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Subcommand)]

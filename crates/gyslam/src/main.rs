@@ -12,6 +12,8 @@ fn main() {
     let result = match cli.command {
         cli::Command::Eval { metric } => commands::eval::run(metric),
         cli::Command::Demo(args) => commands::demo::run(args),
+        cli::Command::Orb { command } => commands::orb::run(command),
+        cli::Command::Bench { command } => commands::bench::run(command),
     };
     if let Err(err) = result {
         eprintln!("error: {}", one_line(&err));

@@ -1,2 +1,4 @@
+pub mod bench;
 pub mod demo;
 pub mod eval;
+pub mod orb;

@@ -1,0 +1,102 @@
+//! Gaussian smoothing before description: 7x7, sigma 2, border reflected (OpenCV's
+//! `GaussianBlur(..., Size(7,7), 2, 2, BORDER_REFLECT_101)` as ORB-SLAM calls it), separable in
+//! 8-bit fixed point per pass.
+
+use crate::GrayImage;
+
+/// The 7 taps of a sigma-2 Gaussian, scaled to sum to 256.
+fn kernel() -> [u32; 7] {
+    let w: Vec<f64> = (-3i32..=3).map(|i| (-(i * i) as f64 / 8.0).exp()).collect();
+    let sum: f64 = w.iter().sum();
+    let mut k = [0u32; 7];
+    for (o, v) in k.iter_mut().zip(&w) {
+        *o = (v / sum * 256.0).round() as u32;
+    }
+    // Make the taps sum to exactly 256 (adjust the centre), so flat images stay flat.
+    let total: u32 = k.iter().sum();
+    k[3] = k[3] + 256 - total;
+    k
+}
+
+#[inline]
+fn reflect101(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    let mut i = i;
+    if i < 0 {
+        i = -i;
+    }
+    if i >= n {
+        i = 2 * n - 2 - i;
+    }
+    i.clamp(0, n - 1) as usize
+}
+
+pub fn gaussian_7x7(src: &GrayImage) -> GrayImage {
+    crate::simd_dispatch!(gaussian_7x7_impl(src))
+}
+
+#[inline(always)]
+fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
+    let (w, h) = (src.width, src.height);
+    let k = kernel().map(|v| v as u16);
+    // Horizontal pass, rounded back to 8 bits: u16 lanes throughout, which vectorise well.
+    let mut tmp = vec![0u8; w * h];
+    let mut padded = vec![0u8; w + 6];
+    let mut acc = vec![0u16; w];
+    for y in 0..h {
+        let row = src.row(y);
+        padded[3..3 + w].copy_from_slice(row);
+        for i in 0..3 {
+            padded[i] = row[reflect101(i as isize - 3, w)];
+            padded[w + 3 + i] = row[reflect101((w + i) as isize, w)];
+        }
+        acc.fill(128);
+        for (t, &kt) in k.iter().enumerate() {
+            for (a, &p) in acc.iter_mut().zip(&padded[t..t + w]) {
+                *a += p as u16 * kt;
+            }
+        }
+        for (o, &a) in tmp[y * w..(y + 1) * w].iter_mut().zip(&acc) {
+            *o = (a >> 8) as u8;
+        }
+    }
+    // Vertical pass.
+    let mut dst = GrayImage::new(w, h);
+    for y in 0..h {
+        acc.fill(128);
+        for (t, &kt) in k.iter().enumerate() {
+            let yy = reflect101(y as isize + t as isize - 3, h);
+            for (a, &p) in acc.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *a += p as u16 * kt;
+            }
+        }
+        for (o, &a) in dst.data[y * w..(y + 1) * w].iter_mut().zip(&acc) {
+            *o = (a >> 8) as u8;
+        }
+    }
+    dst
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_is_a_normalised_sigma_2_gaussian() {
+        let k = kernel();
+        assert_eq!(k.iter().sum::<u32>(), 256);
+        assert_eq!(k, [18, 34, 49, 54, 49, 34, 18]);
+    }
+
+    #[test]
+    fn flat_stays_flat_and_an_impulse_spreads_symmetrically() {
+        let flat = GrayImage::from_raw(9, 9, vec![100; 81]);
+        assert!(gaussian_7x7(&flat).data.iter().all(|&v| v == 100));
+        let mut imp = GrayImage::new(15, 15);
+        imp.data[7 * 15 + 7] = 255;
+        let b = gaussian_7x7(&imp);
+        assert_eq!(b.get(7, 4), b.get(7, 10));
+        assert_eq!(b.get(4, 7), b.get(10, 7));
+        assert!(b.get(7, 7) > b.get(8, 7) && b.get(8, 7) > b.get(9, 7));
+    }
+}

@@ -1,0 +1,411 @@
+//! The ORB extractor: ORB-SLAM's `ORBextractor::operator()` (ComputePyramid,
+//! ComputeKeyPointsOctTree, orientation, smoothing, description), without its OpenCV calls.
+
+use crate::blur::gaussian_7x7;
+use crate::fast::{detect, Corner, FastScratch};
+use crate::matcher::Descriptor;
+use crate::orientation::{circular_patch_extents, ic_angle};
+use crate::pattern::BIT_PATTERN_31;
+use crate::quadtree::{distribute, Candidate};
+use crate::{pyramid, FeatureMask, GrayImage, OrbError, EDGE_THRESHOLD, HALF_PATCH_SIZE, PATCH_SIZE};
+use rayon::prelude::*;
+
+/// Cell size for FAST (ORB-SLAM2's `W`).
+const CELL: f32 = 30.0;
+
+/// ORB-SLAM's `ORBextractor.*` settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrbParams {
+    pub n_features: usize,
+    pub scale_factor: f32,
+    pub n_levels: usize,
+    pub ini_th_fast: u8,
+    pub min_th_fast: u8,
+}
+
+impl Default for OrbParams {
+    fn default() -> Self {
+        Self::from(&gy_io::OrbExtractorSettings::default())
+    }
+}
+
+impl From<&gy_io::OrbExtractorSettings> for OrbParams {
+    fn from(s: &gy_io::OrbExtractorSettings) -> Self {
+        OrbParams {
+            n_features: s.n_features as usize,
+            scale_factor: s.scale_factor as f32,
+            n_levels: s.n_levels as usize,
+            ini_th_fast: s.ini_th_fast.min(255) as u8,
+            min_th_fast: s.min_th_fast.min(255) as u8,
+        }
+    }
+}
+
+/// A keypoint in full-resolution (level 0) pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeyPoint {
+    pub x: f32,
+    pub y: f32,
+    /// Pyramid level (octave).
+    pub level: u8,
+    /// Orientation in degrees, `[0, 360)`, image axes (x right, y down).
+    pub angle: f32,
+    /// FAST score.
+    pub response: f32,
+    /// Diameter of the described patch at full resolution: 31 x scale^level.
+    pub size: f32,
+}
+
+/// Keypoints and their descriptors (same order).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Features {
+    pub keypoints: Vec<KeyPoint>,
+    pub descriptors: Vec<Descriptor>,
+}
+
+#[derive(Debug, Clone)]
+pub struct OrbExtractor {
+    params: OrbParams,
+    scale: Vec<f32>,
+    inv_scale: Vec<f32>,
+    features_per_level: Vec<usize>,
+    umax: [i32; HALF_PATCH_SIZE + 1],
+    pattern_x: [f32; 512],
+    pattern_y: [f32; 512],
+}
+
+/// `cvRound` (round half to even) for |v| < 2^22, without SSE4.1's `roundss`.
+#[inline(always)]
+fn round_even(v: f32) -> i32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
+    ((v + MAGIC).to_bits() as i32) - 0x4B40_0000
+}
+
+impl OrbExtractor {
+    pub fn new(params: OrbParams) -> Result<Self, OrbError> {
+        if params.n_levels == 0 || params.n_levels > 32 {
+            return Err(OrbError::InvalidParams(format!("nLevels must be 1..=32, got {}", params.n_levels)));
+        }
+        if !(params.scale_factor > 1.0 && params.scale_factor.is_finite()) {
+            return Err(OrbError::InvalidParams(format!("scaleFactor must be > 1, got {}", params.scale_factor)));
+        }
+        if params.min_th_fast == 0 || params.ini_th_fast == 0 {
+            return Err(OrbError::InvalidParams("FAST thresholds must be positive".into()));
+        }
+        let mut scale = vec![1.0f32; params.n_levels];
+        for k in 1..params.n_levels {
+            scale[k] = scale[k - 1] * params.scale_factor;
+        }
+        let inv_scale: Vec<f32> = scale.iter().map(|s| 1.0 / s).collect();
+        // Budgets in geometric proportion: n (1 - f) / (1 - f^L) f^k, rounded, the rest on top.
+        let factor = 1.0 / params.scale_factor;
+        let mut desired = params.n_features as f32 * (1.0 - factor) / (1.0 - factor.powi(params.n_levels as i32));
+        let mut features_per_level = vec![0usize; params.n_levels];
+        let mut sum = 0usize;
+        for f in features_per_level.iter_mut().take(params.n_levels - 1) {
+            *f = round_even(desired).max(0) as usize;
+            sum += *f;
+            desired *= factor;
+        }
+        features_per_level[params.n_levels - 1] = params.n_features.saturating_sub(sum);
+        let mut pattern_x = [0f32; 512];
+        let mut pattern_y = [0f32; 512];
+        for (i, p) in BIT_PATTERN_31.iter().enumerate() {
+            pattern_x[2 * i] = p[0] as f32;
+            pattern_y[2 * i] = p[1] as f32;
+            pattern_x[2 * i + 1] = p[2] as f32;
+            pattern_y[2 * i + 1] = p[3] as f32;
+        }
+        Ok(OrbExtractor {
+            params,
+            scale,
+            inv_scale,
+            features_per_level,
+            umax: circular_patch_extents(),
+            pattern_x,
+            pattern_y,
+        })
+    }
+
+    pub fn params(&self) -> &OrbParams {
+        &self.params
+    }
+
+    /// Scale factor of each level (`scale^k`).
+    pub fn scale_factors(&self) -> &[f32] {
+        &self.scale
+    }
+
+    /// Feature budget of each level.
+    pub fn features_per_level(&self) -> &[usize] {
+        &self.features_per_level
+    }
+
+    /// Smallest width/height an image needs for this pyramid: the top level must hold one cell
+    /// plus the borders.
+    pub fn min_image_size(&self) -> usize {
+        let top = 2 * EDGE_THRESHOLD + 8;
+        (top as f32 * self.scale[self.params.n_levels - 1]).ceil() as usize
+    }
+
+    fn check_size(&self, image: &GrayImage) -> Result<(), OrbError> {
+        if image.width == 0 || image.height == 0 {
+            return Err(OrbError::Empty);
+        }
+        let sizes = pyramid::level_sizes(image.width, image.height, &self.inv_scale);
+        let (top_w, top_h) = sizes[sizes.len() - 1];
+        let min = 2 * EDGE_THRESHOLD + 8;
+        if top_w < min || top_h < min {
+            return Err(OrbError::TooSmall {
+                width: image.width,
+                height: image.height,
+                levels: self.params.n_levels,
+                scale: self.params.scale_factor,
+                top_w,
+                top_h,
+                min,
+            });
+        }
+        Ok(())
+    }
+
+    /// Extract features; no feature is detected where `mask` is set. `threads > 1` spreads the
+    /// pyramid levels over that many threads (same result as one thread).
+    pub fn extract(&self, image: &GrayImage, mask: Option<&FeatureMask>, threads: usize) -> Result<Features, OrbError> {
+        self.check_size(image)?;
+        if let Some(m) = mask {
+            if (m.width, m.height) != (image.width, image.height) {
+                return Err(OrbError::MaskSize {
+                    mask_w: m.width,
+                    mask_h: m.height,
+                    width: image.width,
+                    height: image.height,
+                });
+            }
+        }
+        let levels = pyramid::build(image, &self.inv_scale);
+        let per_level: Vec<Features> = if threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| OrbError::InvalidParams(e.to_string()))?;
+            pool.install(|| levels.par_iter().enumerate().map(|(k, img)| self.extract_level(k, img, mask)).collect())
+        } else {
+            levels.iter().enumerate().map(|(k, img)| self.extract_level(k, img, mask)).collect()
+        };
+        let mut out = Features::default();
+        for f in per_level {
+            out.keypoints.extend(f.keypoints);
+            out.descriptors.extend(f.descriptors);
+        }
+        Ok(out)
+    }
+
+    /// Detection, distribution, orientation and description on one level.
+    fn extract_level(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
+        let scale = self.scale[level];
+        let allowed = |c: &Corner| mask.is_none_or(|m| !m.forbidden(c.x as f32 * scale, c.y as f32 * scale));
+        let min_border = (EDGE_THRESHOLD - 3) as i32;
+        let max_x = img.width as i32 - min_border;
+        let max_y = img.height as i32 - min_border;
+        let (width, height) = (max_x - min_border, max_y - min_border);
+        let n_cols = ((width as f32 / CELL) as i32).max(1);
+        let n_rows = ((height as f32 / CELL) as i32).max(1);
+        let w_cell = (width as f32 / n_cols as f32).ceil() as i32;
+        let h_cell = (height as f32 / n_rows as f32).ceil() as i32;
+
+        // FAST over the whole detection area at the initial threshold.
+        let mut scratch = FastScratch::default();
+        let (dx0, dy0) = ((min_border + 3) as usize, (min_border + 3) as usize);
+        let (dx1, dy1) = ((max_x - 3) as usize, (max_y - 3) as usize);
+        let mut corners = Vec::with_capacity(4096);
+        detect(img, dx0, dy0, dx1, dy1, self.params.ini_th_fast, &mut scratch, &mut corners);
+        corners.retain(|c| allowed(c));
+
+        // Cells without a corner retry at the fallback threshold.
+        let cell_of = |c: &Corner| {
+            let i = ((c.y as i32 - min_border - 3) / h_cell).clamp(0, n_rows - 1);
+            let j = ((c.x as i32 - min_border - 3) / w_cell).clamp(0, n_cols - 1);
+            (i * n_cols + j) as usize
+        };
+        let mut occupied = vec![false; (n_rows * n_cols) as usize];
+        for c in &corners {
+            occupied[cell_of(c)] = true;
+        }
+        if self.params.min_th_fast < self.params.ini_th_fast {
+            // Runs of neighbouring empty cells in a cell row are searched as one rectangle:
+            // fewer, longer rows for the vector code. Suppression then also works across the
+            // cells of a run, where ORB-SLAM suppresses within each cell.
+            let mut extra = Vec::new();
+            for i in 0..n_rows {
+                let mut j = 0;
+                while j < n_cols {
+                    if occupied[(i * n_cols + j) as usize] {
+                        j += 1;
+                        continue;
+                    }
+                    let first = j;
+                    while j < n_cols && !occupied[(i * n_cols + j) as usize] {
+                        j += 1;
+                    }
+                    let x0 = min_border + first * w_cell + 3;
+                    let y0 = min_border + i * h_cell + 3;
+                    let x1 = (min_border + j * w_cell + 3).min(max_x - 3);
+                    let y1 = (y0 + h_cell).min(max_y - 3);
+                    if x0 < x1 && y0 < y1 {
+                        detect(img, x0 as usize, y0 as usize, x1 as usize, y1 as usize, self.params.min_th_fast, &mut scratch, &mut extra);
+                    }
+                }
+            }
+            extra.retain(|c| allowed(c));
+            corners.extend(extra);
+        }
+
+        let cands: Vec<Candidate> = corners
+            .iter()
+            .map(|c| Candidate {
+                x: (c.x as i32 - min_border) as f32,
+                y: (c.y as i32 - min_border) as f32,
+                response: c.score as f32,
+            })
+            .collect();
+        let kept = distribute(&cands, width, height, self.features_per_level[level]);
+
+        let size = PATCH_SIZE as f32 * scale;
+        let mut keypoints: Vec<KeyPoint> = kept
+            .iter()
+            .map(|&k| {
+                let c = &corners[k];
+                KeyPoint {
+                    x: c.x as f32,
+                    y: c.y as f32,
+                    level: level as u8,
+                    angle: ic_angle(img, c.x as usize, c.y as usize, &self.umax),
+                    response: c.score as f32,
+                    size,
+                }
+            })
+            .collect();
+        // Deterministic order: row-major within the level.
+        keypoints.sort_by(|a, b| (a.y, a.x).partial_cmp(&(b.y, b.x)).unwrap_or(std::cmp::Ordering::Equal));
+
+        let descriptors = if keypoints.is_empty() {
+            Vec::new()
+        } else {
+            let blurred = gaussian_7x7(img);
+            keypoints.iter().map(|kp| self.describe(&blurred, kp)).collect()
+        };
+        for kp in &mut keypoints {
+            kp.x *= scale;
+            kp.y *= scale;
+        }
+        Features { keypoints, descriptors }
+    }
+
+    /// Steered BRIEF on the smoothed level image, rounding the rotated pattern as ORB-SLAM does.
+    fn describe(&self, img: &GrayImage, kp: &KeyPoint) -> Descriptor {
+        let angle = kp.angle.to_radians();
+        let (a, b) = (angle.cos(), angle.sin());
+        let step = img.width as i32;
+        let center = (round_even(kp.y) * step + round_even(kp.x)) as isize;
+        let mut offsets = [0i32; 512];
+        for i in 0..512 {
+            let (px, py) = (self.pattern_x[i], self.pattern_y[i]);
+            offsets[i] = round_even(px * b + py * a) * step + round_even(px * a - py * b);
+        }
+        let d = &img.data;
+        let mut desc = [0u8; 32];
+        for (byte, out) in desc.iter_mut().enumerate() {
+            let mut v = 0u8;
+            for bit in 0..8 {
+                let t = byte * 8 + bit;
+                let p = d[(center + offsets[2 * t] as isize) as usize];
+                let q = d[(center + offsets[2 * t + 1] as isize) as usize];
+                v |= ((p < q) as u8) << bit;
+            }
+            *out = v;
+        }
+        desc
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn level_budgets_follow_orbslam() {
+        let e = OrbExtractor::new(OrbParams::default()).unwrap();
+        // ORB-SLAM with 1000 features, 1.2, 8 levels.
+        assert_eq!(e.features_per_level(), &[217, 181, 151, 126, 105, 87, 73, 60]);
+        assert_eq!(e.features_per_level().iter().sum::<usize>(), 1000);
+    }
+
+    #[test]
+    fn round_even_is_cv_round() {
+        for &(v, r) in &[(0.5f32, 0), (1.5, 2), (2.5, 2), (-0.5, 0), (-1.5, -2), (3.49, 3), (-7.51, -8), (12.0, 12)] {
+            assert_eq!(round_even(v), r, "{v}");
+        }
+    }
+
+    #[test]
+    fn bad_parameters_and_sizes_are_errors() {
+        assert!(OrbExtractor::new(OrbParams { scale_factor: 1.0, ..Default::default() }).is_err());
+        assert!(OrbExtractor::new(OrbParams { n_levels: 0, ..Default::default() }).is_err());
+        let e = OrbExtractor::new(OrbParams::default()).unwrap();
+        let small = GrayImage::new(100, 100);
+        let err = e.extract(&small, None, 1).unwrap_err();
+        assert!(matches!(err, OrbError::TooSmall { .. }), "{err}");
+        assert!(err.to_string().contains("at least 46x46"), "{err}");
+        assert_eq!(e.extract(&GrayImage::new(0, 0), None, 1).unwrap_err(), OrbError::Empty);
+        let mask = FeatureMask::new(10, 10);
+        assert!(matches!(e.extract(&GrayImage::new(640, 480), Some(&mask), 1), Err(OrbError::MaskSize { .. })));
+    }
+
+    #[test]
+    #[ignore]
+    fn stage_timings() {
+        use std::time::Instant;
+        let img = image::open("/work/shared/data/icl_livingroom1_micro/rgb/3.333333.jpg").unwrap();
+        let g = GrayImage::from_dynamic(&img).unwrap();
+        let e = OrbExtractor::new(OrbParams::default()).unwrap();
+        let reps = 50;
+        let t = Instant::now();
+        for _ in 0..reps { std::hint::black_box(pyramid::build(&g, &e.inv_scale)); }
+        eprintln!("pyramid {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let levels = pyramid::build(&g, &e.inv_scale);
+        let t = Instant::now();
+        for _ in 0..reps { for l in &levels { std::hint::black_box(gaussian_7x7(l)); } }
+        eprintln!("blur {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let t = Instant::now();
+        let mut scratch = FastScratch::default();
+        let mut n = 0;
+        for _ in 0..reps { for l in &levels { let mut c = Vec::new(); detect(l, 19, 19, l.width - 19, l.height - 19, 20, &mut scratch, &mut c); n += c.len(); } }
+        eprintln!("fast@20 {:.3} ms ({} corners)", t.elapsed().as_secs_f64() * 1e3 / reps as f64, n / reps);
+        let t = Instant::now();
+        for _ in 0..reps { for (k, l) in levels.iter().enumerate() { std::hint::black_box(e.extract_level(k, l, None)); } }
+        eprintln!("levels total {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let e2 = OrbExtractor::new(OrbParams { min_th_fast: 20, ..Default::default() }).unwrap();
+        let t = Instant::now();
+        for _ in 0..reps { for (k, l) in levels.iter().enumerate() { std::hint::black_box(e2.extract_level(k, l, None)); } }
+        eprintln!("levels without fallback {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let mut cands = Vec::new();
+        for l in &levels { let mut c = Vec::new(); detect(l, 19, 19, l.width - 19, l.height - 19, 20, &mut scratch, &mut c); cands.push(c); }
+        let t = Instant::now();
+        for _ in 0..reps { for (k, c) in cands.iter().enumerate() {
+            let cc: Vec<Candidate> = c.iter().map(|c| Candidate { x: c.x as f32 - 16.0, y: c.y as f32 - 16.0, response: c.score as f32 }).collect();
+            std::hint::black_box(distribute(&cc, levels[k].width as i32 - 32, levels[k].height as i32 - 32, e.features_per_level[k])); } }
+        eprintln!("distribute {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let f = e.extract(&g, None, 1).unwrap();
+        let t = Instant::now();
+        for _ in 0..reps { for kp in &f.keypoints { let l = &levels[kp.level as usize]; let s = e.scale[kp.level as usize];
+            std::hint::black_box(ic_angle(l, (kp.x / s) as usize, (kp.y / s) as usize, &e.umax)); } }
+        eprintln!("angles {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let blurred: Vec<GrayImage> = levels.iter().map(gaussian_7x7).collect();
+        let t = Instant::now();
+        for _ in 0..reps { for kp in &f.keypoints { let s = e.scale[kp.level as usize];
+            let k2 = KeyPoint { x: (kp.x / s).round(), y: (kp.y / s).round(), ..*kp };
+            std::hint::black_box(e.describe(&blurred[kp.level as usize], &k2)); } }
+        eprintln!("describe {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        let t = Instant::now();
+        for _ in 0..reps { std::hint::black_box(e.extract(&g, None, 1).unwrap()); }
+        eprintln!("extract {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+    }
+}

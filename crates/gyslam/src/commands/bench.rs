@@ -1,0 +1,80 @@
+//! `gyslam bench orb`: extraction time per frame over a folder of images.
+
+use crate::cli::{BenchCommand, BenchOrbArgs};
+use crate::commands::orb::{extractor, load_gray};
+use crate::exit::BadInput;
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::time::Instant;
+
+pub fn run(command: BenchCommand) -> Result<()> {
+    match command {
+        BenchCommand::Orb(args) => orb(args),
+    }
+}
+
+#[derive(Serialize)]
+struct OrbBench {
+    ms_per_frame_median: f64,
+    ms_per_frame_p90: f64,
+    features_mean: f64,
+    frames: usize,
+    threads: usize,
+    warmup_frames: usize,
+}
+
+/// The value below which `q` of the sorted samples fall (nearest rank).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let idx = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[idx]
+}
+
+fn orb(args: BenchOrbArgs) -> Result<()> {
+    let ex = extractor(&args.orb)?;
+    let mut files: Vec<_> = std::fs::read_dir(&args.images)
+        .with_context(|| format!("reading {}", args.images.display()))
+        .map_err(|e| BadInput(format!("{e:#}")))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp" | "pgm")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(BadInput(format!("{}: no PNG/JPEG images", args.images.display())).into());
+    }
+    // Decode first: only extraction is timed.
+    let images = files.iter().map(|p| load_gray(p).map(|(_, g)| g)).collect::<Result<Vec<_>>>()?;
+    let warmup = images.len().min(3);
+    for img in &images[..warmup] {
+        ex.extract(img, None, args.orb.threads).map_err(|e| BadInput(e.to_string()))?;
+    }
+    let bar = ProgressBar::new(images.len() as u64).with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let mut ms = Vec::with_capacity(images.len());
+    let mut features = 0usize;
+    for (img, path) in images.iter().zip(&files) {
+        let t = Instant::now();
+        let f = ex.extract(img, None, args.orb.threads).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+        features += f.keypoints.len();
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    ms.sort_by(f64::total_cmp);
+    let report = OrbBench {
+        ms_per_frame_median: quantile(&ms, 0.5),
+        ms_per_frame_p90: quantile(&ms, 0.9),
+        features_mean: features as f64 / images.len() as f64,
+        frames: images.len(),
+        threads: args.orb.threads,
+        warmup_frames: warmup,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "ORB extraction over {} frames ({} thread(s)): median {:.2} ms, p90 {:.2} ms, {:.0} features per frame",
+            report.frames, report.threads, report.ms_per_frame_median, report.ms_per_frame_p90, report.features_mean
+        );
+    }
+    Ok(())
+}
