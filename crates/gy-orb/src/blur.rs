@@ -39,7 +39,9 @@ pub fn gaussian_7x7(src: &GrayImage) -> GrayImage {
 fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
     let (w, h) = (src.width, src.height);
     let k = kernel().map(|v| v as u16);
-    // Horizontal pass, rounded back to 8 bits: u16 lanes throughout, which vectorise well.
+    // Horizontal pass rounded back to 8 bits, so that both passes run in 16-bit lanes. Keeping
+    // 16 bits between the passes (as OpenCV does) measured the same repeatability and matching
+    // score on the homography benchmark at twice the cost of the vertical pass.
     let mut tmp = vec![0u8; w * h];
     let mut padded = vec![0u8; w + 6];
     let mut acc = vec![0u16; w];
@@ -60,7 +62,6 @@ fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
             *o = (a >> 8) as u8;
         }
     }
-    // Vertical pass.
     let mut dst = GrayImage::new(w, h);
     for y in 0..h {
         acc.fill(128);

@@ -25,7 +25,12 @@ fn line(img: &mut RgbImage, (x0, y0): (f32, f32), (x1, y1): (f32, f32), c: Rgb<u
     let steps = (x1 - x0).abs().max((y1 - y0).abs()).ceil().max(1.0) as i32;
     for s in 0..=steps {
         let t = s as f32 / steps as f32;
-        put(img, (x0 + t * (x1 - x0)).round() as i32, (y0 + t * (y1 - y0)).round() as i32, c);
+        put(
+            img,
+            (x0 + t * (x1 - x0)).round() as i32,
+            (y0 + t * (y1 - y0)).round() as i32,
+            c,
+        );
     }
 }
 
@@ -33,7 +38,12 @@ fn circle(img: &mut RgbImage, cx: f32, cy: f32, r: f32, c: Rgb<u8>) {
     let n = ((2.0 * std::f32::consts::PI * r).ceil() as usize).max(8);
     for k in 0..n {
         let a = k as f32 / n as f32 * 2.0 * std::f32::consts::PI;
-        put(img, (cx + r * a.cos()).round() as i32, (cy + r * a.sin()).round() as i32, c);
+        put(
+            img,
+            (cx + r * a.cos()).round() as i32,
+            (cy + r * a.sin()).round() as i32,
+            c,
+        );
     }
 }
 

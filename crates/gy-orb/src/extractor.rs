@@ -3,6 +3,7 @@
 
 use crate::blur::gaussian_7x7;
 use crate::fast::{detect, Corner, FastScratch};
+use crate::harris::harris_response;
 use crate::matcher::Descriptor;
 use crate::orientation::{circular_patch_extents, ic_angle};
 use crate::pattern::BIT_PATTERN_31;
@@ -10,10 +11,24 @@ use crate::quadtree::{distribute, Candidate};
 use crate::{pyramid, FeatureMask, GrayImage, OrbError, EDGE_THRESHOLD, HALF_PATCH_SIZE, PATCH_SIZE};
 use rayon::prelude::*;
 
+/// Default [`OrbParams::pool_factor`] (measured in docs/BENCHMARKS.md).
+pub const DEFAULT_POOL_FACTOR: f32 = 1.0;
+
 /// Cell size for FAST (ORB-SLAM2's `W`).
 const CELL: f32 = 30.0;
 
-/// ORB-SLAM's `ORBextractor.*` settings.
+/// How corners are ranked when the quadtree keeps the strongest one per node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Response {
+    /// ORB-SLAM's choice: the FAST score.
+    Fast,
+    /// OpenCV ORB's choice: the Harris response (more repeatable; the default here, measured
+    /// in docs/BENCHMARKS.md).
+    #[default]
+    Harris,
+}
+
+/// ORB-SLAM's `ORBextractor.*` settings, and the corner ranking.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OrbParams {
     pub n_features: usize,
@@ -21,6 +36,22 @@ pub struct OrbParams {
     pub n_levels: usize,
     pub ini_th_fast: u8,
     pub min_th_fast: u8,
+    pub response: Response,
+    /// `None`: ORB-SLAM exactly, every corner goes to the quadtree. `Some(f)`: only the best
+    /// `f x budget` corners by response do (after OpenCV's 2 x budget FAST pre-selection), which
+    /// makes the selection far more repeatable between views (docs/BENCHMARKS.md).
+    pub pool_factor: Option<f32>,
+}
+
+impl OrbParams {
+    /// ORB-SLAM's extractor exactly: FAST-score ranking, all corners to the quadtree.
+    pub fn orb_slam(self) -> Self {
+        OrbParams {
+            response: Response::Fast,
+            pool_factor: None,
+            ..self
+        }
+    }
 }
 
 impl Default for OrbParams {
@@ -37,6 +68,8 @@ impl From<&gy_io::OrbExtractorSettings> for OrbParams {
             n_levels: s.n_levels as usize,
             ini_th_fast: s.ini_th_fast.min(255) as u8,
             min_th_fast: s.min_th_fast.min(255) as u8,
+            response: Response::default(),
+            pool_factor: Some(DEFAULT_POOL_FACTOR),
         }
     }
 }
@@ -50,7 +83,7 @@ pub struct KeyPoint {
     pub level: u8,
     /// Orientation in degrees, `[0, 360)`, image axes (x right, y down).
     pub angle: f32,
-    /// FAST score.
+    /// Corner strength used for selection (Harris response or FAST score, see [`Response`]).
     pub response: f32,
     /// Diameter of the described patch at full resolution: 31 x scale^level.
     pub size: f32,
@@ -84,10 +117,16 @@ fn round_even(v: f32) -> i32 {
 impl OrbExtractor {
     pub fn new(params: OrbParams) -> Result<Self, OrbError> {
         if params.n_levels == 0 || params.n_levels > 32 {
-            return Err(OrbError::InvalidParams(format!("nLevels must be 1..=32, got {}", params.n_levels)));
+            return Err(OrbError::InvalidParams(format!(
+                "nLevels must be 1..=32, got {}",
+                params.n_levels
+            )));
         }
         if !(params.scale_factor > 1.0 && params.scale_factor.is_finite()) {
-            return Err(OrbError::InvalidParams(format!("scaleFactor must be > 1, got {}", params.scale_factor)));
+            return Err(OrbError::InvalidParams(format!(
+                "scaleFactor must be > 1, got {}",
+                params.scale_factor
+            )));
         }
         if params.min_th_fast == 0 || params.ini_th_fast == 0 {
             return Err(OrbError::InvalidParams("FAST thresholds must be positive".into()));
@@ -185,10 +224,23 @@ impl OrbExtractor {
         }
         let levels = pyramid::build(image, &self.inv_scale);
         let per_level: Vec<Features> = if threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| OrbError::InvalidParams(e.to_string()))?;
-            pool.install(|| levels.par_iter().enumerate().map(|(k, img)| self.extract_level(k, img, mask)).collect())
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .map_err(|e| OrbError::InvalidParams(e.to_string()))?;
+            pool.install(|| {
+                levels
+                    .par_iter()
+                    .enumerate()
+                    .map(|(k, img)| self.extract_level(k, img, mask))
+                    .collect()
+            })
         } else {
-            levels.iter().enumerate().map(|(k, img)| self.extract_level(k, img, mask)).collect()
+            levels
+                .iter()
+                .enumerate()
+                .map(|(k, img)| self.extract_level(k, img, mask))
+                .collect()
         };
         let mut out = Features::default();
         for f in per_level {
@@ -216,7 +268,16 @@ impl OrbExtractor {
         let (dx0, dy0) = ((min_border + 3) as usize, (min_border + 3) as usize);
         let (dx1, dy1) = ((max_x - 3) as usize, (max_y - 3) as usize);
         let mut corners = Vec::with_capacity(4096);
-        detect(img, dx0, dy0, dx1, dy1, self.params.ini_th_fast, &mut scratch, &mut corners);
+        detect(
+            img,
+            dx0,
+            dy0,
+            dx1,
+            dy1,
+            self.params.ini_th_fast,
+            &mut scratch,
+            &mut corners,
+        );
         corners.retain(|c| allowed(c));
 
         // Cells without a corner retry at the fallback threshold.
@@ -229,7 +290,13 @@ impl OrbExtractor {
         for c in &corners {
             occupied[cell_of(c)] = true;
         }
-        if self.params.min_th_fast < self.params.ini_th_fast {
+        // ORB-SLAM retries every empty cell at the lower threshold, so that low-contrast areas
+        // keep some features. With a pool (ranking by response, as OpenCV), the retry only runs
+        // where the level is short of corners: when the initial threshold already found its
+        // budget, the weak retry corners would hardly enter the pool, and on low-texture
+        // images the retry costs a fifth of the extraction time.
+        let fallback_matters = self.params.pool_factor.is_none() || corners.len() < self.features_per_level[level];
+        if self.params.min_th_fast < self.params.ini_th_fast && fallback_matters {
             // Runs of neighbouring empty cells in a cell row are searched as one rectangle:
             // fewer, longer rows for the vector code. Suppression then also works across the
             // cells of a run, where ORB-SLAM suppresses within each cell.
@@ -250,7 +317,16 @@ impl OrbExtractor {
                     let x1 = (min_border + j * w_cell + 3).min(max_x - 3);
                     let y1 = (y0 + h_cell).min(max_y - 3);
                     if x0 < x1 && y0 < y1 {
-                        detect(img, x0 as usize, y0 as usize, x1 as usize, y1 as usize, self.params.min_th_fast, &mut scratch, &mut extra);
+                        detect(
+                            img,
+                            x0 as usize,
+                            y0 as usize,
+                            x1 as usize,
+                            y1 as usize,
+                            self.params.min_th_fast,
+                            &mut scratch,
+                            &mut extra,
+                        );
                     }
                 }
             }
@@ -258,27 +334,69 @@ impl OrbExtractor {
             corners.extend(extra);
         }
 
-        let cands: Vec<Candidate> = corners
-            .iter()
-            .map(|c| Candidate {
-                x: (c.x as i32 - min_border) as f32,
-                y: (c.y as i32 - min_border) as f32,
-                response: c.score as f32,
-            })
-            .collect();
-        let kept = distribute(&cands, width, height, self.features_per_level[level]);
+        let budget = self.features_per_level[level];
+        let to_candidate = |c: &Corner, response: f32| Candidate {
+            x: (c.x as i32 - min_border) as f32,
+            y: (c.y as i32 - min_border) as f32,
+            response,
+        };
+        let harris = |c: &Corner| harris_response(img, c.x as usize, c.y as usize);
+        // `pool[i]` indexes `corners`; `cands[i]` is its quadtree candidate.
+        let (pool, cands): (Vec<usize>, Vec<Candidate>) = match self.params.pool_factor {
+            None => (0..corners.len())
+                .map(|i| {
+                    let c = &corners[i];
+                    let r = match self.params.response {
+                        Response::Fast => c.score as f32,
+                        Response::Harris => harris(c),
+                    };
+                    (i, to_candidate(c, r))
+                })
+                .unzip(),
+            Some(f) => {
+                // OpenCV's pre-selection: the 2N best FAST scores, ranked by the response,
+                // the best f * N of them go to the quadtree.
+                let mut idx: Vec<usize> = (0..corners.len()).collect();
+                idx.sort_by_key(|&i| (std::cmp::Reverse(corners[i].score), corners[i].y, corners[i].x));
+                idx.truncate(2 * budget);
+                let mut ranked: Vec<(usize, f32)> = idx
+                    .into_iter()
+                    .map(|i| {
+                        let c = &corners[i];
+                        (
+                            i,
+                            match self.params.response {
+                                Response::Fast => c.score as f32,
+                                Response::Harris => harris(c),
+                            },
+                        )
+                    })
+                    .collect();
+                ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+                ranked.truncate((budget as f32 * f).ceil() as usize);
+                ranked
+                    .into_iter()
+                    .map(|(i, r)| (i, to_candidate(&corners[i], r)))
+                    .unzip()
+            }
+        };
+        let mut kept = distribute(&cands, width, height, budget);
+        if self.params.pool_factor.is_some() && kept.len() > budget {
+            kept.sort_by(|&a, &b| cands[b].response.total_cmp(&cands[a].response).then(a.cmp(&b)));
+            kept.truncate(budget);
+        }
 
         let size = PATCH_SIZE as f32 * scale;
         let mut keypoints: Vec<KeyPoint> = kept
             .iter()
             .map(|&k| {
-                let c = &corners[k];
+                let c = &corners[pool[k]];
                 KeyPoint {
                     x: c.x as f32,
                     y: c.y as f32,
                     level: level as u8,
                     angle: ic_angle(img, c.x as usize, c.y as usize, &self.umax),
-                    response: c.score as f32,
+                    response: cands[k].response,
                     size,
                 }
             })
@@ -306,9 +424,8 @@ impl OrbExtractor {
         let step = img.width as i32;
         let center = (round_even(kp.y) * step + round_even(kp.x)) as isize;
         let mut offsets = [0i32; 512];
-        for i in 0..512 {
-            let (px, py) = (self.pattern_x[i], self.pattern_y[i]);
-            offsets[i] = round_even(px * b + py * a) * step + round_even(px * a - py * b);
+        for ((o, &px), &py) in offsets.iter_mut().zip(&self.pattern_x).zip(&self.pattern_y) {
+            *o = round_even(px * b + py * a) * step + round_even(px * a - py * b);
         }
         let d = &img.data;
         let mut desc = [0u8; 32];
@@ -340,15 +457,32 @@ mod tests {
 
     #[test]
     fn round_even_is_cv_round() {
-        for &(v, r) in &[(0.5f32, 0), (1.5, 2), (2.5, 2), (-0.5, 0), (-1.5, -2), (3.49, 3), (-7.51, -8), (12.0, 12)] {
+        for &(v, r) in &[
+            (0.5f32, 0),
+            (1.5, 2),
+            (2.5, 2),
+            (-0.5, 0),
+            (-1.5, -2),
+            (3.49, 3),
+            (-7.51, -8),
+            (12.0, 12),
+        ] {
             assert_eq!(round_even(v), r, "{v}");
         }
     }
 
     #[test]
     fn bad_parameters_and_sizes_are_errors() {
-        assert!(OrbExtractor::new(OrbParams { scale_factor: 1.0, ..Default::default() }).is_err());
-        assert!(OrbExtractor::new(OrbParams { n_levels: 0, ..Default::default() }).is_err());
+        assert!(OrbExtractor::new(OrbParams {
+            scale_factor: 1.0,
+            ..Default::default()
+        })
+        .is_err());
+        assert!(OrbExtractor::new(OrbParams {
+            n_levels: 0,
+            ..Default::default()
+        })
+        .is_err());
         let e = OrbExtractor::new(OrbParams::default()).unwrap();
         let small = GrayImage::new(100, 100);
         let err = e.extract(&small, None, 1).unwrap_err();
@@ -356,7 +490,10 @@ mod tests {
         assert!(err.to_string().contains("at least 46x46"), "{err}");
         assert_eq!(e.extract(&GrayImage::new(0, 0), None, 1).unwrap_err(), OrbError::Empty);
         let mask = FeatureMask::new(10, 10);
-        assert!(matches!(e.extract(&GrayImage::new(640, 480), Some(&mask), 1), Err(OrbError::MaskSize { .. })));
+        assert!(matches!(
+            e.extract(&GrayImage::new(640, 480), Some(&mask), 1),
+            Err(OrbError::MaskSize { .. })
+        ));
     }
 
     #[test]
@@ -368,44 +505,109 @@ mod tests {
         let e = OrbExtractor::new(OrbParams::default()).unwrap();
         let reps = 50;
         let t = Instant::now();
-        for _ in 0..reps { std::hint::black_box(pyramid::build(&g, &e.inv_scale)); }
+        for _ in 0..reps {
+            std::hint::black_box(pyramid::build(&g, &e.inv_scale));
+        }
         eprintln!("pyramid {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
         let levels = pyramid::build(&g, &e.inv_scale);
         let t = Instant::now();
-        for _ in 0..reps { for l in &levels { std::hint::black_box(gaussian_7x7(l)); } }
+        for _ in 0..reps {
+            for l in &levels {
+                std::hint::black_box(gaussian_7x7(l));
+            }
+        }
         eprintln!("blur {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
         let t = Instant::now();
         let mut scratch = FastScratch::default();
         let mut n = 0;
-        for _ in 0..reps { for l in &levels { let mut c = Vec::new(); detect(l, 19, 19, l.width - 19, l.height - 19, 20, &mut scratch, &mut c); n += c.len(); } }
-        eprintln!("fast@20 {:.3} ms ({} corners)", t.elapsed().as_secs_f64() * 1e3 / reps as f64, n / reps);
+        for _ in 0..reps {
+            for l in &levels {
+                let mut c = Vec::new();
+                detect(l, 19, 19, l.width - 19, l.height - 19, 20, &mut scratch, &mut c);
+                n += c.len();
+            }
+        }
+        eprintln!(
+            "fast@20 {:.3} ms ({} corners)",
+            t.elapsed().as_secs_f64() * 1e3 / reps as f64,
+            n / reps
+        );
         let t = Instant::now();
-        for _ in 0..reps { for (k, l) in levels.iter().enumerate() { std::hint::black_box(e.extract_level(k, l, None)); } }
+        for _ in 0..reps {
+            for (k, l) in levels.iter().enumerate() {
+                std::hint::black_box(e.extract_level(k, l, None));
+            }
+        }
         eprintln!("levels total {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
-        let e2 = OrbExtractor::new(OrbParams { min_th_fast: 20, ..Default::default() }).unwrap();
+        let e2 = OrbExtractor::new(OrbParams {
+            min_th_fast: 20,
+            ..Default::default()
+        })
+        .unwrap();
         let t = Instant::now();
-        for _ in 0..reps { for (k, l) in levels.iter().enumerate() { std::hint::black_box(e2.extract_level(k, l, None)); } }
-        eprintln!("levels without fallback {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        for _ in 0..reps {
+            for (k, l) in levels.iter().enumerate() {
+                std::hint::black_box(e2.extract_level(k, l, None));
+            }
+        }
+        eprintln!(
+            "levels without fallback {:.3} ms",
+            t.elapsed().as_secs_f64() * 1e3 / reps as f64
+        );
         let mut cands = Vec::new();
-        for l in &levels { let mut c = Vec::new(); detect(l, 19, 19, l.width - 19, l.height - 19, 20, &mut scratch, &mut c); cands.push(c); }
+        for l in &levels {
+            let mut c = Vec::new();
+            detect(l, 19, 19, l.width - 19, l.height - 19, 20, &mut scratch, &mut c);
+            cands.push(c);
+        }
         let t = Instant::now();
-        for _ in 0..reps { for (k, c) in cands.iter().enumerate() {
-            let cc: Vec<Candidate> = c.iter().map(|c| Candidate { x: c.x as f32 - 16.0, y: c.y as f32 - 16.0, response: c.score as f32 }).collect();
-            std::hint::black_box(distribute(&cc, levels[k].width as i32 - 32, levels[k].height as i32 - 32, e.features_per_level[k])); } }
+        for _ in 0..reps {
+            for (k, c) in cands.iter().enumerate() {
+                let cc: Vec<Candidate> = c
+                    .iter()
+                    .map(|c| Candidate {
+                        x: c.x as f32 - 16.0,
+                        y: c.y as f32 - 16.0,
+                        response: c.score as f32,
+                    })
+                    .collect();
+                std::hint::black_box(distribute(
+                    &cc,
+                    levels[k].width as i32 - 32,
+                    levels[k].height as i32 - 32,
+                    e.features_per_level[k],
+                ));
+            }
+        }
         eprintln!("distribute {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
         let f = e.extract(&g, None, 1).unwrap();
         let t = Instant::now();
-        for _ in 0..reps { for kp in &f.keypoints { let l = &levels[kp.level as usize]; let s = e.scale[kp.level as usize];
-            std::hint::black_box(ic_angle(l, (kp.x / s) as usize, (kp.y / s) as usize, &e.umax)); } }
+        for _ in 0..reps {
+            for kp in &f.keypoints {
+                let l = &levels[kp.level as usize];
+                let s = e.scale[kp.level as usize];
+                std::hint::black_box(ic_angle(l, (kp.x / s) as usize, (kp.y / s) as usize, &e.umax));
+            }
+        }
         eprintln!("angles {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
         let blurred: Vec<GrayImage> = levels.iter().map(gaussian_7x7).collect();
         let t = Instant::now();
-        for _ in 0..reps { for kp in &f.keypoints { let s = e.scale[kp.level as usize];
-            let k2 = KeyPoint { x: (kp.x / s).round(), y: (kp.y / s).round(), ..*kp };
-            std::hint::black_box(e.describe(&blurred[kp.level as usize], &k2)); } }
+        for _ in 0..reps {
+            for kp in &f.keypoints {
+                let s = e.scale[kp.level as usize];
+                let k2 = KeyPoint {
+                    x: (kp.x / s).round(),
+                    y: (kp.y / s).round(),
+                    ..*kp
+                };
+                std::hint::black_box(e.describe(&blurred[kp.level as usize], &k2));
+            }
+        }
         eprintln!("describe {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
         let t = Instant::now();
-        for _ in 0..reps { std::hint::black_box(e.extract(&g, None, 1).unwrap()); }
+        for _ in 0..reps {
+            std::hint::black_box(e.extract(&g, None, 1).unwrap());
+        }
         eprintln!("extract {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
     }
 }

@@ -170,7 +170,8 @@ mod simd {
                     let p = $loadu(row.as_ptr().add(i) as *const $vec);
                     let hi = $xor($adds(p, t), flip);
                     let lo = $xor($subs_u(p, t), flip);
-                    let q: [$vec; 16] = std::array::from_fn(|k| $xor($loadu(circle[k].as_ptr().add(i) as *const $vec), flip));
+                    let q: [$vec; 16] =
+                        std::array::from_fn(|k| $xor($loadu(circle[k].as_ptr().add(i) as *const $vec), flip));
                     // Necessary test: every opposite pair has a brighter (or a darker) pixel.
                     let mut all_b = $set1(-1);
                     let mut all_d = $set1(-1);
@@ -201,10 +202,44 @@ mod simd {
         };
     }
 
-    corner_kernel!(corner_flags_sse2, "sse2", 16, __m128i, _mm_loadu_si128, _mm_storeu_si128, _mm_set1_epi8, _mm_xor_si128,
-        _mm_and_si128, _mm_or_si128, _mm_adds_epu8, _mm_subs_epu8, _mm_sub_epi8, _mm_cmpgt_epi8, _mm_max_epu8, _mm_movemask_epi8, _mm_setzero_si128);
-    corner_kernel!(corner_flags_avx2, "avx2", 32, __m256i, _mm256_loadu_si256, _mm256_storeu_si256, _mm256_set1_epi8, _mm256_xor_si256,
-        _mm256_and_si256, _mm256_or_si256, _mm256_adds_epu8, _mm256_subs_epu8, _mm256_sub_epi8, _mm256_cmpgt_epi8, _mm256_max_epu8, _mm256_movemask_epi8, _mm256_setzero_si256);
+    corner_kernel!(
+        corner_flags_sse2,
+        "sse2",
+        16,
+        __m128i,
+        _mm_loadu_si128,
+        _mm_storeu_si128,
+        _mm_set1_epi8,
+        _mm_xor_si128,
+        _mm_and_si128,
+        _mm_or_si128,
+        _mm_adds_epu8,
+        _mm_subs_epu8,
+        _mm_sub_epi8,
+        _mm_cmpgt_epi8,
+        _mm_max_epu8,
+        _mm_movemask_epi8,
+        _mm_setzero_si128
+    );
+    corner_kernel!(
+        corner_flags_avx2,
+        "avx2",
+        32,
+        __m256i,
+        _mm256_loadu_si256,
+        _mm256_storeu_si256,
+        _mm256_set1_epi8,
+        _mm256_xor_si256,
+        _mm256_and_si256,
+        _mm256_or_si256,
+        _mm256_adds_epu8,
+        _mm256_subs_epu8,
+        _mm256_sub_epi8,
+        _mm256_cmpgt_epi8,
+        _mm256_max_epu8,
+        _mm256_movemask_epi8,
+        _mm256_setzero_si256
+    );
 }
 
 /// Detect corners with 3x3 non-maximum suppression inside `[x0, x1) x [y0, y1)`, which must keep
@@ -309,15 +344,21 @@ mod tests {
     /// Literal FAST-9 definition, for checking the fast path.
     fn is_corner_slow(img: &GrayImage, x: usize, y: usize, t: i32) -> bool {
         let p = img.get(x, y) as i32;
-        let vals: Vec<i32> = CIRCLE.iter().map(|&(dx, dy)| img.get((x as isize + dx) as usize, (y as isize + dy) as usize) as i32).collect();
-        (0..16).any(|s| (0..9).all(|k| vals[(s + k) % 16] > p + t)) || (0..16).any(|s| (0..9).all(|k| vals[(s + k) % 16] < p - t))
+        let vals: Vec<i32> = CIRCLE
+            .iter()
+            .map(|&(dx, dy)| img.get((x as isize + dx) as usize, (y as isize + dy) as usize) as i32)
+            .collect();
+        (0..16).any(|s| (0..9).all(|k| vals[(s + k) % 16] > p + t))
+            || (0..16).any(|s| (0..9).all(|k| vals[(s + k) % 16] < p - t))
     }
 
     fn noise_image(w: usize, h: usize, seed: u64) -> GrayImage {
         let mut state = seed;
         let data = (0..w * h)
             .map(|_| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 (state >> 56) as u8
             })
             .collect();
@@ -344,7 +385,16 @@ mod tests {
                 assert!(is_corner_slow(&img, c.x as usize, c.y as usize, t as i32));
                 assert_eq!(c.score, corner_score(&img, c.x as usize, c.y as usize));
                 // No corner next to it scores as high.
-                for &(dx, dy) in &[(-1isize, -1isize), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                for &(dx, dy) in &[
+                    (-1isize, -1isize),
+                    (0, -1),
+                    (1, -1),
+                    (-1, 0),
+                    (1, 0),
+                    (-1, 1),
+                    (0, 1),
+                    (1, 1),
+                ] {
                     let (nx, ny) = ((c.x as isize + dx) as usize, (c.y as isize + dy) as usize);
                     if (3..61).contains(&nx) && (3..45).contains(&ny) && is_corner_slow(&img, nx, ny, t as i32) {
                         assert!(corner_score(&img, nx, ny) < c.score);
@@ -360,7 +410,14 @@ mod tests {
         img.data[20 * 40 + 17] = 200;
         let mut out = Vec::new();
         detect(&img, 3, 3, 37, 37, 20, &mut FastScratch::default(), &mut out);
-        assert_eq!(out, vec![Corner { x: 17, y: 20, score: 199 }]);
+        assert_eq!(
+            out,
+            vec![Corner {
+                x: 17,
+                y: 20,
+                score: 199
+            }]
+        );
         // OpenCV suppresses equal neighbours too: a perfect square gives no corner at all
         // (cv2.FastFeatureDetector_create(20, True) on the same image finds none).
         let mut sq = GrayImage::new(40, 40);
@@ -383,13 +440,31 @@ mod count_probe {
         for t in [20u8, 7] {
             let mut out = Vec::new();
             super::detect(&g, 19, 19, 621, 461, t, &mut s, &mut out);
-            let cands: usize = (19..461).map(|y| (19..621).filter(|&x| {
-                let p = g.get(x, y);
-                let hi = p.saturating_add(t); let lo = p.saturating_sub(t);
-                let c = [g.get(x, y + 3), g.get(x + 3, y), g.get(x, y - 3), g.get(x - 3, y)];
-                (0..4).any(|k| (c[k] > hi && c[(k + 1) % 4] > hi) || (c[k] < lo && c[(k + 1) % 4] < lo))
-            }).count()).sum();
-            let corners: usize = (19..461).map(|y| (19..621).filter(|&x| super::is_corner_from_differences(&super::differences(&g.data, y * g.width + x, &super::circle_offsets(g.width)), t)).count()).sum();
+            let cands: usize = (19..461)
+                .map(|y| {
+                    (19..621)
+                        .filter(|&x| {
+                            let p = g.get(x, y);
+                            let hi = p.saturating_add(t);
+                            let lo = p.saturating_sub(t);
+                            let c = [g.get(x, y + 3), g.get(x + 3, y), g.get(x, y - 3), g.get(x - 3, y)];
+                            (0..4).any(|k| (c[k] > hi && c[(k + 1) % 4] > hi) || (c[k] < lo && c[(k + 1) % 4] < lo))
+                        })
+                        .count()
+                })
+                .sum();
+            let corners: usize = (19..461)
+                .map(|y| {
+                    (19..621)
+                        .filter(|&x| {
+                            super::is_corner_from_differences(
+                                &super::differences(&g.data, y * g.width + x, &super::circle_offsets(g.width)),
+                                t,
+                            )
+                        })
+                        .count()
+                })
+                .sum();
             eprintln!("t={t}: candidates {cands}, corners {corners}, after nms {}", out.len());
         }
     }

@@ -47,9 +47,17 @@ impl GrayImage {
             DynamicImage::ImageLumaA8(g) => g.as_raw().chunks_exact(2).map(|p| p[0]).collect(),
             DynamicImage::ImageRgb8(c) => c.as_raw().chunks_exact(3).map(|p| luma(p[0], p[1], p[2])).collect(),
             DynamicImage::ImageRgba8(c) => c.as_raw().chunks_exact(4).map(|p| luma(p[0], p[1], p[2])).collect(),
-            other => return Err(OrbError::UnsupportedDepth(other.color().bits_per_pixel() as u32 / other.color().channel_count() as u32)),
+            other => {
+                return Err(OrbError::UnsupportedDepth(
+                    other.color().bits_per_pixel() as u32 / other.color().channel_count() as u32,
+                ))
+            }
         };
-        Ok(GrayImage { width: w, height: h, data })
+        Ok(GrayImage {
+            width: w,
+            height: h,
+            data,
+        })
     }
 }
 

@@ -40,7 +40,14 @@ impl FeatureGrid {
 
     /// Indices of the points within the square window `|dx| < r, |dy| < r` around `(x, y)`, for
     /// which `keep(index)` holds (e.g. a level range). `points` is the slice the grid was built on.
-    pub fn in_area(&self, points: &[(f32, f32)], x: f32, y: f32, r: f32, mut keep: impl FnMut(usize) -> bool) -> Vec<usize> {
+    pub fn in_area(
+        &self,
+        points: &[(f32, f32)],
+        x: f32,
+        y: f32,
+        r: f32,
+        mut keep: impl FnMut(usize) -> bool,
+    ) -> Vec<usize> {
         let mut out = Vec::new();
         let c0 = ((x - self.min_x - r) * self.inv_cell_w).floor().max(0.0) as usize;
         let c1 = ((x - self.min_x + r) * self.inv_cell_w).floor();
@@ -78,10 +85,17 @@ mod tests {
         };
         let pts: Vec<(f32, f32)> = (0..2000).map(|_| (rnd() * 640.0, rnd() * 480.0)).collect();
         let grid = FeatureGrid::new(&pts, 0.0, 640.0, 0.0, 480.0);
-        for &(x, y, r) in &[(320.0, 240.0, 15.0), (0.0, 0.0, 40.0), (639.0, 479.0, 7.5), (100.0, 400.0, 100.0)] {
+        for &(x, y, r) in &[
+            (320.0, 240.0, 15.0),
+            (0.0, 0.0, 40.0),
+            (639.0, 479.0, 7.5),
+            (100.0, 400.0, 100.0),
+        ] {
             let mut got = grid.in_area(&pts, x, y, r, |_| true);
             got.sort();
-            let want: Vec<usize> = (0..pts.len()).filter(|&i| (pts[i].0 - x).abs() < r && (pts[i].1 - y).abs() < r).collect();
+            let want: Vec<usize> = (0..pts.len())
+                .filter(|&i| (pts[i].0 - x).abs() < r && (pts[i].1 - y).abs() < r)
+                .collect();
             assert_eq!(got, want, "({x},{y}) r={r}");
         }
     }

@@ -39,6 +39,7 @@ mod extractor;
 mod fast;
 mod gray;
 mod grid;
+mod harris;
 pub mod matcher;
 mod orientation;
 mod pattern;
@@ -46,7 +47,7 @@ mod pyramid;
 mod quadtree;
 
 pub use error::OrbError;
-pub use extractor::{Features, KeyPoint, OrbExtractor, OrbParams};
+pub use extractor::{Features, KeyPoint, OrbExtractor, OrbParams, Response};
 pub use gray::{FeatureMask, GrayImage};
 pub use grid::FeatureGrid;
 pub use matcher::{hamming, Descriptor};

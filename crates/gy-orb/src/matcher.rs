@@ -32,7 +32,11 @@ pub struct Match {
 }
 
 /// Best and second-best distance of `q` among `candidates` of `train`.
-fn best_two(q: &Descriptor, train: &[Descriptor], candidates: impl Iterator<Item = usize>) -> Option<(usize, u32, u32)> {
+fn best_two(
+    q: &Descriptor,
+    train: &[Descriptor],
+    candidates: impl Iterator<Item = usize>,
+) -> Option<(usize, u32, u32)> {
     let mut best = (usize::MAX, u32::MAX);
     let mut second = u32::MAX;
     for j in candidates {
@@ -50,15 +54,26 @@ fn best_two(q: &Descriptor, train: &[Descriptor], candidates: impl Iterator<Item
 /// Brute-force matching: each query's nearest train descriptor, kept if its distance is at most
 /// `max_distance`, below `ratio` x the second best (`ratio >= 1` disables the test) and, with
 /// `mutual`, if the query is also the train descriptor's nearest.
-pub fn match_brute_force(query: &[Descriptor], train: &[Descriptor], ratio: f32, mutual: bool, max_distance: u32) -> Vec<Match> {
+pub fn match_brute_force(
+    query: &[Descriptor],
+    train: &[Descriptor],
+    ratio: f32,
+    mutual: bool,
+    max_distance: u32,
+) -> Vec<Match> {
     let nearest_query: Vec<usize> = if mutual {
-        train.iter().map(|t| best_two(t, query, 0..query.len()).map_or(usize::MAX, |b| b.0)).collect()
+        train
+            .iter()
+            .map(|t| best_two(t, query, 0..query.len()).map_or(usize::MAX, |b| b.0))
+            .collect()
     } else {
         Vec::new()
     };
     let mut out = Vec::new();
     for (i, q) in query.iter().enumerate() {
-        let Some((j, d, second)) = best_two(q, train, 0..train.len()) else { continue };
+        let Some((j, d, second)) = best_two(q, train, 0..train.len()) else {
+            continue;
+        };
         if d > max_distance {
             continue;
         }
@@ -68,7 +83,11 @@ pub fn match_brute_force(query: &[Descriptor], train: &[Descriptor], ratio: f32,
         if mutual && nearest_query[j] != i {
             continue;
         }
-        out.push(Match { query: i, train: j, distance: d });
+        out.push(Match {
+            query: i,
+            train: j,
+            distance: d,
+        });
     }
     out
 }
@@ -148,7 +167,11 @@ pub fn search_by_projection(
         if ratio < 1.0 && best.2 == second.1 && second.0 != u32::MAX && best.1 as f32 > ratio * second.0 as f32 {
             continue;
         }
-        let m = Match { query: qi, train: best.0, distance: best.1 };
+        let m = Match {
+            query: qi,
+            train: best.0,
+            distance: best.1,
+        };
         match best_for_train[best.0] {
             Some(prev) if prev.distance <= m.distance => {}
             _ => best_for_train[best.0] = Some(m),
@@ -204,6 +227,9 @@ mod tests {
         diffs.extend([31.0, 32.5, 200.0, 95.0]);
         let keep = rotation_consistent(&diffs, 30);
         assert!(keep[..42].iter().all(|&k| k));
-        assert!(!keep[42] && !keep[43], "outliers of single-count bins below 10% are dropped");
+        assert!(
+            !keep[42] && !keep[43],
+            "outliers of single-count bins below 10% are dropped"
+        );
     }
 }

@@ -73,7 +73,10 @@ mod tests {
     #[test]
     fn patch_extents_match_orbslam() {
         // ORB-SLAM's umax for HALF_PATCH_SIZE 15.
-        assert_eq!(circular_patch_extents(), [15, 15, 15, 15, 14, 14, 14, 13, 13, 12, 11, 10, 9, 8, 6, 3]);
+        assert_eq!(
+            circular_patch_extents(),
+            [15, 15, 15, 15, 14, 14, 14, 13, 13, 12, 11, 10, 9, 8, 6, 3]
+        );
     }
 
     #[test]
@@ -90,6 +93,9 @@ mod tests {
         for v in img.data.iter_mut().enumerate() {
             *v.1 = if v.0 / 41 > 20 { 200 } else { 10 };
         }
-        assert!((ic_angle(&img, 20, 20, &umax) - 90.0).abs() < 1.0, "bright below (y down)");
+        assert!(
+            (ic_angle(&img, 20, 20, &umax) - 90.0).abs() < 1.0,
+            "bright below (y down)"
+        );
     }
 }

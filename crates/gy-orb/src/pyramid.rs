@@ -18,26 +18,36 @@ pub fn resize_bilinear(src: &GrayImage, dst_w: usize, dst_h: usize) -> GrayImage
 fn resize_bilinear_impl(src: &GrayImage, dst_w: usize, dst_h: usize) -> GrayImage {
     let sx = src.width as f64 / dst_w as f64;
     let sy = src.height as f64 / dst_h as f64;
-    let taps = |d: usize, scale: f64, n: usize| -> (usize, usize, u32) {
+    // Left tap and weight of the right tap; the blended row gets one extra element (a copy of
+    // its last) so that the right tap `x0 + 1` never needs a bounds clamp.
+    let taps = |d: usize, scale: f64, n: usize| -> (usize, u32) {
         let f = ((d as f64 + 0.5) * scale - 0.5).max(0.0);
         let i = (f.floor() as usize).min(n - 1);
         let w = (((f - i as f64) * W_ONE as f64).round() as u32).min(W_ONE as u32);
-        (i, (i + 1).min(n - 1), w)
+        (i, w)
     };
-    let xt: Vec<(usize, usize, u32)> = (0..dst_w).map(|d| taps(d, sx, src.width)).collect();
+    let xt: Vec<(u32, u32)> = (0..dst_w)
+        .map(|d| {
+            let (i, w) = taps(d, sx, src.width);
+            (i as u32, w)
+        })
+        .collect();
     let mut out = GrayImage::new(dst_w, dst_h);
-    let mut blended = vec![0u32; src.width];
+    let mut blended = vec![0u32; src.width + 1];
+    let round = 1u32 << (2 * W_BITS - 1);
     for dy in 0..dst_h {
-        let (y0, y1, wy) = taps(dy, sy, src.height);
+        let (y0, wy) = taps(dy, sy, src.height);
+        let y1 = (y0 + 1).min(src.height - 1);
         let (ra, rb) = (src.row(y0), src.row(y1));
         let wa = W_ONE as u32 - wy;
         for ((o, &a), &b) in blended.iter_mut().zip(ra).zip(rb) {
             *o = a as u32 * wa + b as u32 * wy;
         }
+        blended[src.width] = blended[src.width - 1];
         let dst = &mut out.data[dy * dst_w..(dy + 1) * dst_w];
-        let round = 1u32 << (2 * W_BITS - 1);
-        for (o, &(x0, x1, wx)) in dst.iter_mut().zip(&xt) {
-            let v = blended[x0] * (W_ONE as u32 - wx) + blended[x1] * wx + round;
+        for (o, &(x0, wx)) in dst.iter_mut().zip(&xt) {
+            let x0 = x0 as usize;
+            let v = blended[x0] * (W_ONE as u32 - wx) + blended[x0 + 1] * wx + round;
             *o = (v >> (2 * W_BITS)) as u8;
         }
     }
@@ -56,7 +66,11 @@ pub fn build(image: &GrayImage, inv_scales: &[f32]) -> Vec<GrayImage> {
     let sizes = level_sizes(image.width, image.height, inv_scales);
     let mut levels: Vec<GrayImage> = Vec::with_capacity(sizes.len());
     for (k, &(w, h)) in sizes.iter().enumerate() {
-        let level = if k == 0 { image.clone() } else { resize_bilinear(&levels[k - 1], w, h) };
+        let level = if k == 0 {
+            image.clone()
+        } else {
+            resize_bilinear(&levels[k - 1], w, h)
+        };
         levels.push(level);
     }
     levels

@@ -118,7 +118,12 @@ pub fn distribute(cands: &[Candidate], width: i32, height: i32, n: usize) -> Vec
                         break;
                     }
                 }
-                let mut kept: Vec<Node> = nodes.drain(..).zip(removed).filter(|(_, r)| !r).map(|(nd, _)| nd).collect();
+                let mut kept: Vec<Node> = nodes
+                    .drain(..)
+                    .zip(removed)
+                    .filter(|(_, r)| !r)
+                    .map(|(nd, _)| nd)
+                    .collect();
                 kept.extend(added);
                 nodes = kept;
                 if nodes.len() >= n || nodes.len() == prev {
@@ -150,8 +155,18 @@ mod tests {
     fn a_tight_cluster_stops_splitting_as_in_orbslam() {
         // Splitting a node whose points all fall into one child adds no node, which ends the
         // distribution early (ORB-SLAM's `lNodes.size() == prevSize` rule).
-        let mut c: Vec<Candidate> = (0..100).map(|i| Candidate { x: (i % 10) as f32 * 0.5, y: (i / 10) as f32 * 0.5, response: i as f32 }).collect();
-        c.push(Candidate { x: 600.0, y: 400.0, response: 0.0 });
+        let mut c: Vec<Candidate> = (0..100)
+            .map(|i| Candidate {
+                x: (i % 10) as f32 * 0.5,
+                y: (i / 10) as f32 * 0.5,
+                response: i as f32,
+            })
+            .collect();
+        c.push(Candidate {
+            x: 600.0,
+            y: 400.0,
+            response: 0.0,
+        });
         let kept = distribute(&c, 640, 480, 50);
         assert_eq!(kept.len(), 2);
         assert!(kept.contains(&99) && kept.contains(&100));
@@ -163,7 +178,11 @@ mod tests {
         // the whole budget on the cluster.
         let mut c = Vec::new();
         for i in 0..400 {
-            c.push(Candidate { x: (i % 20) as f32 * 5.0, y: (i / 20) as f32 * 5.0, response: 100.0 + i as f32 });
+            c.push(Candidate {
+                x: (i % 20) as f32 * 5.0,
+                y: (i / 20) as f32 * 5.0,
+                response: 100.0 + i as f32,
+            });
         }
         for &(x, y) in &[(500.0, 20.0), (300.0, 300.0), (600.0, 400.0), (50.0, 400.0)] {
             c.push(Candidate { x, y, response: 1.0 });
@@ -174,7 +193,11 @@ mod tests {
             assert!(kept.contains(&far), "isolated point {far} kept");
         }
         // Fewer candidates than wanted: all are kept.
-        assert_eq!(distribute(&c[400..], 640, 480, 50).len(), 4, "spread candidates are all kept");
+        assert_eq!(
+            distribute(&c[400..], 640, 480, 50).len(),
+            4,
+            "spread candidates are all kept"
+        );
         // As in ORB-SLAM, one split happens before the count is checked: up to 4 nodes survive.
         let strongest = distribute(&c[..400], 100, 100, 1);
         assert!(strongest.len() <= 4 && strongest.contains(&399), "{strongest:?}");

@@ -59,6 +59,14 @@ pub struct OrbSettingsArgs {
     /// Threads to spread the pyramid levels over (1 = the calling thread only).
     #[arg(long, value_name = "T", default_value_t = 1)]
     pub threads: usize,
+    /// ORB-SLAM's selection exactly (FAST score, every corner to the quadtree) instead of the
+    /// more repeatable default (Harris-ranked pool of the best corners to the quadtree).
+    #[arg(long)]
+    pub exact_orb_slam: bool,
+    /// Size of the Harris-ranked pool the quadtree chooses from, as a multiple of each level's
+    /// budget (default 1.0; ignored with --exact-orb-slam).
+    #[arg(long, value_name = "F")]
+    pub pool: Option<f32>,
 }
 
 #[derive(Debug, Args)]

@@ -36,24 +36,37 @@ fn orb(args: BenchOrbArgs) -> Result<()> {
         .with_context(|| format!("reading {}", args.images.display()))
         .map_err(|e| BadInput(format!("{e:#}")))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp" | "pgm")))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp" | "pgm"))
+        })
         .collect();
     files.sort();
     if files.is_empty() {
         return Err(BadInput(format!("{}: no PNG/JPEG images", args.images.display())).into());
     }
     // Decode first: only extraction is timed.
-    let images = files.iter().map(|p| load_gray(p).map(|(_, g)| g)).collect::<Result<Vec<_>>>()?;
+    let images = files
+        .iter()
+        .map(|p| load_gray(p).map(|(_, g)| g))
+        .collect::<Result<Vec<_>>>()?;
     let warmup = images.len().min(3);
     for img in &images[..warmup] {
-        ex.extract(img, None, args.orb.threads).map_err(|e| BadInput(e.to_string()))?;
+        ex.extract(img, None, args.orb.threads)
+            .map_err(|e| BadInput(e.to_string()))?;
     }
-    let bar = ProgressBar::new(images.len() as u64).with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let bar = ProgressBar::new(images.len() as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
     let mut ms = Vec::with_capacity(images.len());
     let mut features = 0usize;
     for (img, path) in images.iter().zip(&files) {
         let t = Instant::now();
-        let f = ex.extract(img, None, args.orb.threads).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+        let f = ex
+            .extract(img, None, args.orb.threads)
+            .map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
         ms.push(t.elapsed().as_secs_f64() * 1e3);
         features += f.keypoints.len();
         bar.inc(1);

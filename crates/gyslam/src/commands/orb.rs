@@ -22,6 +22,15 @@ pub fn extractor(args: &OrbSettingsArgs) -> Result<OrbExtractor> {
     if let Some(n) = args.features {
         params.n_features = n as usize;
     }
+    if let Some(f) = args.pool {
+        if !(f.is_finite() && f >= 1.0) {
+            return Err(BadInput(format!("--pool must be at least 1, got {f}")).into());
+        }
+        params.pool_factor = Some(f);
+    }
+    if args.exact_orb_slam {
+        params = params.orb_slam();
+    }
     if args.threads == 0 {
         return Err(BadInput("--threads must be at least 1".into()).into());
     }
@@ -57,7 +66,11 @@ fn extract(args: OrbExtractArgs) -> Result<()> {
     let mask = match &args.mask {
         Some(p) => {
             let (_, m) = load_gray(p).context("reading the mask")?;
-            Some(FeatureMask { width: m.width, height: m.height, data: m.data })
+            Some(FeatureMask {
+                width: m.width,
+                height: m.height,
+                data: m.data,
+            })
         }
         None => None,
     };
@@ -71,9 +84,20 @@ fn extract(args: OrbExtractArgs) -> Result<()> {
             keypoints: features
                 .keypoints
                 .iter()
-                .map(|k| JsonKeyPoint { x: k.x, y: k.y, level: k.level, angle: k.angle, response: k.response, size: k.size })
+                .map(|k| JsonKeyPoint {
+                    x: k.x,
+                    y: k.y,
+                    level: k.level,
+                    angle: k.angle,
+                    response: k.response,
+                    size: k.size,
+                })
                 .collect(),
-            descriptors: features.descriptors.iter().map(|d| d.iter().map(|b| format!("{b:02x}")).collect()).collect(),
+            descriptors: features
+                .descriptors
+                .iter()
+                .map(|d| d.iter().map(|b| format!("{b:02x}")).collect())
+                .collect(),
         };
         println!("{}", serde_json::to_string(&out)?);
     } else {
@@ -93,7 +117,9 @@ fn extract(args: OrbExtractArgs) -> Result<()> {
     }
     if let Some(path) = &args.draw {
         let drawn = gy_orb::draw::draw_keypoints(&img.to_rgb8(), &features.keypoints);
-        drawn.save(path).with_context(|| format!("writing {}", path.display()))?;
+        drawn
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
