@@ -250,8 +250,21 @@ impl OrbExtractor {
         Ok(out)
     }
 
-    /// Detection, distribution, orientation and description on one level.
+    /// Detection, distribution, orientation and description on one level (compiled for AVX2
+    /// too, chosen at run time: the orientation, Harris and descriptor loops inline into it).
     fn extract_level(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
+        crate::simd_dispatch!(extract_level_impl(self, level, img, mask))
+    }
+}
+
+#[inline(always)]
+fn extract_level_impl(ex: &OrbExtractor, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
+    ex.extract_level_body(level, img, mask)
+}
+
+impl OrbExtractor {
+    #[inline(always)]
+    fn extract_level_body(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
         let scale = self.scale[level];
         let allowed = |c: &Corner| mask.is_none_or(|m| !m.forbidden(c.x as f32 * scale, c.y as f32 * scale));
         let min_border = (EDGE_THRESHOLD - 3) as i32;
@@ -340,7 +353,6 @@ impl OrbExtractor {
             y: (c.y as i32 - min_border) as f32,
             response,
         };
-        let harris = |c: &Corner| harris_response(img, c.x as usize, c.y as usize);
         // `pool[i]` indexes `corners`; `cands[i]` is its quadtree candidate.
         let (pool, cands): (Vec<usize>, Vec<Candidate>) = match self.params.pool_factor {
             None => (0..corners.len())
@@ -348,7 +360,7 @@ impl OrbExtractor {
                     let c = &corners[i];
                     let r = match self.params.response {
                         Response::Fast => c.score as f32,
-                        Response::Harris => harris(c),
+                        Response::Harris => harris_response(img, c.x as usize, c.y as usize),
                     };
                     (i, to_candidate(c, r))
                 })
@@ -359,19 +371,15 @@ impl OrbExtractor {
                 let mut idx: Vec<usize> = (0..corners.len()).collect();
                 idx.sort_by_key(|&i| (std::cmp::Reverse(corners[i].score), corners[i].y, corners[i].x));
                 idx.truncate(2 * budget);
-                let mut ranked: Vec<(usize, f32)> = idx
-                    .into_iter()
-                    .map(|i| {
-                        let c = &corners[i];
-                        (
-                            i,
-                            match self.params.response {
-                                Response::Fast => c.score as f32,
-                                Response::Harris => harris(c),
-                            },
-                        )
-                    })
-                    .collect();
+                let mut ranked: Vec<(usize, f32)> = Vec::with_capacity(idx.len());
+                for i in idx {
+                    let c = &corners[i];
+                    let r = match self.params.response {
+                        Response::Fast => c.score as f32,
+                        Response::Harris => harris_response(img, c.x as usize, c.y as usize),
+                    };
+                    ranked.push((i, r));
+                }
                 ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
                 ranked.truncate((budget as f32 * f).ceil() as usize);
                 ranked
@@ -387,20 +395,20 @@ impl OrbExtractor {
         }
 
         let size = PATCH_SIZE as f32 * scale;
-        let mut keypoints: Vec<KeyPoint> = kept
-            .iter()
-            .map(|&k| {
-                let c = &corners[pool[k]];
-                KeyPoint {
-                    x: c.x as f32,
-                    y: c.y as f32,
-                    level: level as u8,
-                    angle: ic_angle(img, c.x as usize, c.y as usize, &self.umax),
-                    response: cands[k].response,
-                    size,
-                }
-            })
-            .collect();
+        // Plain loops rather than iterator closures from here on: closures are compiled outside
+        // the AVX2 copy of this function and lose its vector code.
+        let mut keypoints: Vec<KeyPoint> = Vec::with_capacity(kept.len());
+        for &k in &kept {
+            let c = &corners[pool[k]];
+            keypoints.push(KeyPoint {
+                x: c.x as f32,
+                y: c.y as f32,
+                level: level as u8,
+                angle: ic_angle(img, c.x as usize, c.y as usize, &self.umax),
+                response: cands[k].response,
+                size,
+            });
+        }
         // Deterministic order: row-major within the level.
         keypoints.sort_by(|a, b| (a.y, a.x).partial_cmp(&(b.y, b.x)).unwrap_or(std::cmp::Ordering::Equal));
 
@@ -408,7 +416,11 @@ impl OrbExtractor {
             Vec::new()
         } else {
             let blurred = gaussian_7x7(img);
-            keypoints.iter().map(|kp| self.describe(&blurred, kp)).collect()
+            let mut d = Vec::with_capacity(keypoints.len());
+            for kp in &keypoints {
+                d.push(self.describe(&blurred, kp));
+            }
+            d
         };
         for kp in &mut keypoints {
             kp.x *= scale;
@@ -418,6 +430,7 @@ impl OrbExtractor {
     }
 
     /// Steered BRIEF on the smoothed level image, rounding the rotated pattern as ORB-SLAM does.
+    #[inline(always)]
     fn describe(&self, img: &GrayImage, kp: &KeyPoint) -> Descriptor {
         let angle = kp.angle.to_radians();
         let (a, b) = (angle.cos(), angle.sin());

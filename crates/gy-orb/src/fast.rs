@@ -284,9 +284,12 @@ pub fn detect(
                 &img.data[start..start + n]
             });
             corner_flags_row(row, &circle, threshold, &mut s.candidates[..n]);
+            // Recycle the row of three rows ago: only its corner columns are non-zero.
             let cur = &mut s.scores[slot];
-            cur.fill(0);
             let cols = &mut s.columns[slot];
+            for &c in cols.iter() {
+                cur[c as usize] = 0;
+            }
             cols.clear();
             // Few pixels are corners: find the flags 8 bytes at a time.
             let cand = &s.candidates[..n];

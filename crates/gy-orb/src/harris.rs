@@ -9,6 +9,7 @@ pub const HARRIS_K: f32 = 0.04;
 const BLOCK: isize = 7;
 
 /// Harris response at integer pixel `(x, y)`, which must be at least 4 pixels from the border.
+#[inline(always)]
 pub fn harris_response(img: &GrayImage, x: usize, y: usize) -> f32 {
     let w = img.width;
     let r = (BLOCK / 2) as usize;

@@ -26,6 +26,7 @@ pub fn circular_patch_extents() -> [i32; HALF_PATCH_SIZE + 1] {
 }
 
 /// Orientation in degrees, `[0, 360)`, of the patch centred at integer pixel `(x, y)`.
+#[inline(always)]
 pub fn ic_angle(img: &GrayImage, x: usize, y: usize, umax: &[i32; HALF_PATCH_SIZE + 1]) -> f32 {
     let w = img.width;
     let hp = HALF_PATCH_SIZE;

@@ -26,15 +26,14 @@ fn resize_bilinear_impl(src: &GrayImage, dst_w: usize, dst_h: usize) -> GrayImag
         let w = (((f - i as f64) * W_ONE as f64).round() as u32).min(W_ONE as u32);
         (i, w)
     };
-    let xt: Vec<(u32, u32)> = (0..dst_w)
+    let (x0s, wxs): (Vec<u32>, Vec<u32>) = (0..dst_w)
         .map(|d| {
             let (i, w) = taps(d, sx, src.width);
             (i as u32, w)
         })
-        .collect();
+        .unzip();
     let mut out = GrayImage::new(dst_w, dst_h);
     let mut blended = vec![0u32; src.width + 1];
-    let round = 1u32 << (2 * W_BITS - 1);
     for dy in 0..dst_h {
         let (y0, wy) = taps(dy, sy, src.height);
         let y1 = (y0 + 1).min(src.height - 1);
@@ -45,13 +44,68 @@ fn resize_bilinear_impl(src: &GrayImage, dst_w: usize, dst_h: usize) -> GrayImag
         }
         blended[src.width] = blended[src.width - 1];
         let dst = &mut out.data[dy * dst_w..(dy + 1) * dst_w];
-        for (o, &(x0, wx)) in dst.iter_mut().zip(&xt) {
-            let x0 = x0 as usize;
-            let v = blended[x0] * (W_ONE as u32 - wx) + blended[x0 + 1] * wx + round;
-            *o = (v >> (2 * W_BITS)) as u8;
-        }
+        horizontal(&blended, &x0s, &wxs, dst);
     }
     out
+}
+
+/// `dst[i] = blend of blended[x0s[i]] and blended[x0s[i] + 1]`, rounded to 8 bits.
+#[inline(always)]
+fn horizontal(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [u8]) {
+    let n = dst.len();
+    // The taps increase with x, so the last one bounds them all.
+    assert!(x0s.len() >= n && wxs.len() >= n && (n == 0 || (x0s[n - 1] as usize) + 1 < blended.len()));
+    debug_assert!(x0s[..n].windows(2).all(|w| w[0] <= w[1]));
+    #[allow(unused_mut)]
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 is present; every gathered index and its right neighbour are inside
+        // `blended` and all loads/stores stay below `n` (asserted above).
+        done = unsafe { horizontal_avx2(blended, x0s, wxs, dst) };
+    }
+    let round = 1u32 << (2 * W_BITS - 1);
+    for i in done..n {
+        let x0 = x0s[i] as usize;
+        let v = blended[x0] * (W_ONE as u32 - wxs[i]) + blended[x0 + 1] * wxs[i] + round;
+        dst[i] = (v >> (2 * W_BITS)) as u8;
+    }
+}
+
+/// The horizontal taps with AVX2 gathers, 8 pixels at a time: the scalar loop spends most of the
+/// pyramid's time on these two dependent loads per pixel.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn horizontal_avx2(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [u8]) -> usize {
+    use std::arch::x86_64::*;
+    let n = dst.len() / 8 * 8;
+    let one = _mm256_set1_epi32(W_ONE);
+    let round = _mm256_set1_epi32(1 << (2 * W_BITS - 1));
+    let base = blended.as_ptr() as *const i32;
+    let mut i = 0;
+    while i < n {
+        let idx = _mm256_loadu_si256(x0s.as_ptr().add(i) as *const __m256i);
+        let w = _mm256_loadu_si256(wxs.as_ptr().add(i) as *const __m256i);
+        let a = _mm256_i32gather_epi32::<4>(base, idx);
+        let b = _mm256_i32gather_epi32::<4>(base.add(1), idx);
+        let v = _mm256_add_epi32(
+            _mm256_add_epi32(
+                _mm256_mullo_epi32(a, _mm256_sub_epi32(one, w)),
+                _mm256_mullo_epi32(b, w),
+            ),
+            round,
+        );
+        let v = _mm256_srli_epi32::<{ 2 * W_BITS as i32 }>(v);
+        // 8 x u32 (each <= 255) to 8 bytes: pack to u16, then to u8, per 128-bit lane.
+        let p16 = _mm256_packus_epi32(v, v);
+        let p8 = _mm256_packus_epi16(p16, p16);
+        let lo = _mm256_extract_epi32::<0>(p8) as u32;
+        let hi = _mm256_extract_epi32::<4>(p8) as u32;
+        std::ptr::write_unaligned(dst.as_mut_ptr().add(i) as *mut u32, lo);
+        std::ptr::write_unaligned(dst.as_mut_ptr().add(i + 4) as *mut u32, hi);
+        i += 8;
+    }
+    n
 }
 
 /// Sizes of the pyramid levels for an image of `w x h`: `round(w / scale^k)`.
@@ -90,6 +144,49 @@ mod tests {
         assert!(r.data.windows(2).all(|w| w[0] <= w[1]));
         // Centre-aligned sampling: the middle stays the middle.
         assert!((r.data[41] as i32 - 99).abs() <= 2, "{}", r.data[41]);
+    }
+
+    /// The same sampling written plainly per pixel, to check the vector paths bit for bit.
+    fn reference(src: &GrayImage, dw: usize, dh: usize) -> GrayImage {
+        let taps = |d: usize, scale: f64, n: usize| {
+            let f = ((d as f64 + 0.5) * scale - 0.5).max(0.0);
+            let i = (f.floor() as usize).min(n - 1);
+            let w = (((f - i as f64) * 2048.0).round() as u64).min(2048);
+            (i, (i + 1).min(n - 1), w)
+        };
+        let mut out = GrayImage::new(dw, dh);
+        for y in 0..dh {
+            let (y0, y1, wy) = taps(y, src.height as f64 / dh as f64, src.height);
+            for x in 0..dw {
+                let (x0, x1, wx) = taps(x, src.width as f64 / dw as f64, src.width);
+                let g = |xx, yy| src.get(xx, yy) as u64;
+                let v = (g(x0, y0) * (2048 - wy) + g(x0, y1) * wy) * (2048 - wx)
+                    + (g(x1, y0) * (2048 - wy) + g(x1, y1) * wy) * wx;
+                out.data[y * dw + x] = ((v + (1 << 21)) >> 22) as u8;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn vector_resize_equals_the_plain_formula() {
+        let mut state = 77u64;
+        for &(w, h, dw, dh) in &[(640, 480, 533, 400), (101, 37, 84, 31), (40, 40, 33, 33), (9, 7, 8, 6)] {
+            let data = (0..w * h)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (state >> 56) as u8
+                })
+                .collect();
+            let src = GrayImage::from_raw(w, h, data);
+            assert_eq!(
+                resize_bilinear(&src, dw, dh),
+                reference(&src, dw, dh),
+                "{w}x{h} -> {dw}x{dh}"
+            );
+        }
     }
 
     #[test]
