@@ -45,12 +45,14 @@ mod orientation;
 mod pattern;
 mod pyramid;
 mod quadtree;
+mod undistort;
 
 pub use error::OrbError;
 pub use extractor::{Features, KeyPoint, OrbExtractor, OrbParams, Response};
 pub use gray::{FeatureMask, GrayImage};
 pub use grid::FeatureGrid;
 pub use matcher::{hamming, Descriptor};
+pub use undistort::{undistort_keypoints, undistorted_bounds};
 
 /// Side of the square patch used for orientation and description (ORB-SLAM's PATCH_SIZE).
 pub const PATCH_SIZE: usize = 31;

@@ -233,3 +233,61 @@ mod tests {
         );
     }
 }
+
+#[cfg(test)]
+mod projection_tests {
+    use super::*;
+    use crate::KeyPoint;
+
+    #[test]
+    fn search_by_projection_finds_the_predicted_keypoint() {
+        let kps: Vec<KeyPoint> = (0..100)
+            .map(|i| KeyPoint {
+                x: (i % 10) as f32 * 60.0 + 10.0,
+                y: (i / 10) as f32 * 45.0 + 10.0,
+                level: (i % 3) as u8,
+                angle: 0.0,
+                response: 1.0,
+                size: 31.0,
+            })
+            .collect();
+        let descs: Vec<Descriptor> = (0..100u64)
+            .map(|i| std::array::from_fn(|b| (i.wrapping_mul(2654435761).rotate_left(b as u32) >> 3) as u8))
+            .collect();
+        let pos: Vec<(f32, f32)> = kps.iter().map(|k| (k.x, k.y)).collect();
+        let grid = FeatureGrid::new(&pos, 0.0, 640.0, 0.0, 480.0);
+        let target = 37;
+        let q = [ProjectedQuery {
+            descriptor: &descs[target],
+            x: kps[target].x + 3.0,
+            y: kps[target].y - 2.0,
+            radius: 8.0,
+            min_level: 0,
+            max_level: 2,
+        }];
+        let m = search_by_projection(&q, &kps, &descs, &pos, &grid, TH_HIGH, 0.9);
+        assert_eq!(
+            m,
+            vec![Match {
+                query: 0,
+                train: target,
+                distance: 0
+            }]
+        );
+        // Outside the level range or the window: nothing.
+        let l = kps[target].level;
+        let wrong_level = [ProjectedQuery {
+            min_level: l + 1,
+            max_level: l + 1,
+            ..q[0]
+        }];
+        assert!(search_by_projection(&wrong_level, &kps, &descs, &pos, &grid, TH_HIGH, 0.9).is_empty());
+        let far = [ProjectedQuery {
+            x: kps[target].x + 20.0,
+            ..q[0]
+        }];
+        assert!(search_by_projection(&far, &kps, &descs, &pos, &grid, TH_HIGH, 0.9)
+            .iter()
+            .all(|m| m.train != target));
+    }
+}

@@ -15,10 +15,14 @@ fn tum_frame() -> Option<GrayImage> {
 fn synthetic_texture(w: usize, h: usize, seed: u64) -> GrayImage {
     let mut state = seed;
     let mut rnd = || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (state >> 33) as f64 / (1u64 << 31) as f64
     };
-    let mut data: Vec<f64> = (0..w * h).map(|i| 100.0 + 40.0 * ((i % w) as f64 / 37.0).sin() * ((i / w) as f64 / 23.0).cos()).collect();
+    let mut data: Vec<f64> = (0..w * h)
+        .map(|i| 100.0 + 40.0 * ((i % w) as f64 / 37.0).sin() * ((i / w) as f64 / 23.0).cos())
+        .collect();
     for _ in 0..1500 {
         let (cx, cy) = (rnd() * w as f64, rnd() * h as f64);
         let size = 3.0 + rnd().powi(2) * 60.0;
@@ -47,7 +51,11 @@ fn check_basic(img: &GrayImage, params: OrbParams) {
     let ex = OrbExtractor::new(params).unwrap();
     let f = ex.extract(img, None, 1).unwrap();
     assert_eq!(f.keypoints.len(), f.descriptors.len());
-    assert!(f.keypoints.len() >= 900 && f.keypoints.len() <= 1010, "{} keypoints", f.keypoints.len());
+    assert!(
+        f.keypoints.len() >= 900 && f.keypoints.len() <= 1010,
+        "{} keypoints",
+        f.keypoints.len()
+    );
     let mut per_level = vec![0usize; 8];
     for k in &f.keypoints {
         per_level[k.level as usize] += 1;
@@ -86,9 +94,18 @@ fn masked_pixels_get_no_features() {
     let mut mask = FeatureMask::new(640, 480);
     mask.forbid_box(100.0, 50.0, 400.0, 300.0);
     let f = ex.extract(&img, Some(&mask), 1).unwrap();
-    assert!(f.keypoints.len() > 800, "the budget moves to the allowed area: {}", f.keypoints.len());
+    assert!(
+        f.keypoints.len() > 800,
+        "the budget moves to the allowed area: {}",
+        f.keypoints.len()
+    );
     for k in &f.keypoints {
-        assert!(!mask.forbidden(k.x, k.y), "keypoint at ({}, {}) inside the mask", k.x, k.y);
+        assert!(
+            !mask.forbidden(k.x, k.y),
+            "keypoint at ({}, {}) inside the mask",
+            k.x,
+            k.y
+        );
     }
 }
 
@@ -119,8 +136,17 @@ fn rotation_invariance(img: &GrayImage) {
             ((h - 1.0 - ka.y) - kb.x).abs() < 3.0 && (ka.x - kb.y).abs() < 3.0
         })
         .count();
-    assert!(correct as f32 > 0.25 * a.keypoints.len() as f32, "{correct} correct of {} matches, {} keypoints", m.len(), a.keypoints.len());
-    assert!(correct as f32 > 0.85 * m.len() as f32, "{correct} correct of {} ratio-test matches", m.len());
+    assert!(
+        correct as f32 > 0.25 * a.keypoints.len() as f32,
+        "{correct} correct of {} matches, {} keypoints",
+        m.len(),
+        a.keypoints.len()
+    );
+    assert!(
+        correct as f32 > 0.85 * m.len() as f32,
+        "{correct} correct of {} ratio-test matches",
+        m.len()
+    );
 }
 
 #[test]

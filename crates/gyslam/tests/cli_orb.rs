@@ -5,7 +5,10 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn gyslam<I: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = I>) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gyslam")).args(args).output().expect("gyslam runs")
+    Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(args)
+        .output()
+        .expect("gyslam runs")
 }
 
 /// A colour test image with sharp-cornered rectangles everywhere.
@@ -13,7 +16,9 @@ fn write_textured_png(path: &Path, w: u32, h: u32) {
     let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([120, 110, 100]));
     let mut state = 42u64;
     let mut rnd = |n: u32| {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((state >> 33) % n as u64) as u32
     };
     for _ in 0..900 {
@@ -42,7 +47,14 @@ fn extract_json_and_drawing() {
     let img = tmp.path().join("tex.png");
     write_textured_png(&img, 640, 480);
     let drawn = tmp.path().join("drawn.png");
-    let out = gyslam(["orb".as_ref(), "extract".as_ref(), img.as_os_str(), "--json".as_ref(), "--draw".as_ref(), drawn.as_os_str()]);
+    let out = gyslam([
+        "orb".as_ref(),
+        "extract".as_ref(),
+        img.as_os_str(),
+        "--json".as_ref(),
+        "--draw".as_ref(),
+        drawn.as_os_str(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j: Value = serde_json::from_slice(&out.stdout).unwrap();
     let kps = j["keypoints"].as_array().unwrap();
@@ -61,10 +73,23 @@ fn extract_json_and_drawing() {
     assert_eq!((drawn_img.width(), drawn_img.height()), (640, 480));
 
     // --features caps the count; --settings reads ORBextractor.* from a file or a preset.
-    let out = gyslam(["orb".as_ref(), "extract".as_ref(), img.as_os_str(), "--features".as_ref(), "300".as_ref(), "--json".as_ref()]);
+    let out = gyslam([
+        "orb".as_ref(),
+        "extract".as_ref(),
+        img.as_os_str(),
+        "--features".as_ref(),
+        "300".as_ref(),
+        "--json".as_ref(),
+    ]);
     let j: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(j["keypoints"].as_array().unwrap().len() <= 303);
-    let out = gyslam(["orb".as_ref(), "extract".as_ref(), img.as_os_str(), "--settings".as_ref(), "TUM1".as_ref()]);
+    let out = gyslam([
+        "orb".as_ref(),
+        "extract".as_ref(),
+        img.as_os_str(),
+        "--settings".as_ref(),
+        "TUM1".as_ref(),
+    ]);
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("keypoints"));
 }
@@ -75,7 +100,15 @@ fn bench_orb_reports_json() {
     for k in 0..4 {
         write_textured_png(&tmp.path().join(format!("{k}.png")), 320, 240);
     }
-    let out = gyslam(["bench".as_ref(), "orb".as_ref(), "--images".as_ref(), tmp.path().as_os_str(), "--json".as_ref(), "--features".as_ref(), "500".as_ref()]);
+    let out = gyslam([
+        "bench".as_ref(),
+        "orb".as_ref(),
+        "--images".as_ref(),
+        tmp.path().as_os_str(),
+        "--json".as_ref(),
+        "--features".as_ref(),
+        "500".as_ref(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j: Value = serde_json::from_slice(&out.stdout).unwrap();
     for key in ["ms_per_frame_median", "ms_per_frame_p90", "features_mean"] {
@@ -90,16 +123,47 @@ fn bad_images_exit_2() {
     let d = tmp.path();
     let not_image = d.join("text.png");
     std::fs::write(&not_image, "not a png").unwrap();
-    assert_bad_input(&gyslam(["orb".as_ref(), "extract".as_ref(), not_image.as_os_str()]), "text.png");
-    assert_bad_input(&gyslam(["orb".as_ref(), "extract".as_ref(), d.join("missing.png").as_os_str()]), "missing.png");
+    assert_bad_input(
+        &gyslam(["orb".as_ref(), "extract".as_ref(), not_image.as_os_str()]),
+        "text.png",
+    );
+    assert_bad_input(
+        &gyslam(["orb".as_ref(), "extract".as_ref(), d.join("missing.png").as_os_str()]),
+        "missing.png",
+    );
     let small = d.join("small.png");
     image::GrayImage::new(60, 50).save(&small).unwrap();
-    assert_bad_input(&gyslam(["orb".as_ref(), "extract".as_ref(), small.as_os_str()]), "too small");
+    assert_bad_input(
+        &gyslam(["orb".as_ref(), "extract".as_ref(), small.as_os_str()]),
+        "too small",
+    );
     let deep = d.join("depth16.png");
-    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(640, 480).save(&deep).unwrap();
-    assert_bad_input(&gyslam(["orb".as_ref(), "extract".as_ref(), deep.as_os_str()]), "16-bit");
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(640, 480)
+        .save(&deep)
+        .unwrap();
+    assert_bad_input(
+        &gyslam(["orb".as_ref(), "extract".as_ref(), deep.as_os_str()]),
+        "16-bit",
+    );
     let empty_dir = d.join("empty");
     std::fs::create_dir(&empty_dir).unwrap();
-    assert_bad_input(&gyslam(["bench".as_ref(), "orb".as_ref(), "--images".as_ref(), empty_dir.as_os_str()]), "no PNG/JPEG images");
-    assert_bad_input(&gyslam(["orb".as_ref(), "extract".as_ref(), small.as_os_str(), "--settings".as_ref(), "nope.yaml".as_ref()]), "nope.yaml");
+    assert_bad_input(
+        &gyslam([
+            "bench".as_ref(),
+            "orb".as_ref(),
+            "--images".as_ref(),
+            empty_dir.as_os_str(),
+        ]),
+        "no PNG/JPEG images",
+    );
+    assert_bad_input(
+        &gyslam([
+            "orb".as_ref(),
+            "extract".as_ref(),
+            small.as_os_str(),
+            "--settings".as_ref(),
+            "nope.yaml".as_ref(),
+        ]),
+        "nope.yaml",
+    );
 }
