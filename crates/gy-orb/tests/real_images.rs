@@ -56,7 +56,7 @@ fn check_basic(img: &GrayImage, params: OrbParams) {
         "{} keypoints",
         f.keypoints.len()
     );
-    let mut per_level = vec![0usize; 8];
+    let mut per_level = [0usize; 8];
     for k in &f.keypoints {
         per_level[k.level as usize] += 1;
         assert!(k.x >= 0.0 && k.y >= 0.0 && k.x < img.width as f32 && k.y < img.height as f32);
