@@ -28,7 +28,7 @@ fn check(result: &EvalResult, expected: &Value, what: &str, worst: &mut f64) {
 
 #[test]
 fn every_fixture_case_matches_evo() {
-    let Some(dir) = gy_testdata::shared("fixtures/eval") else {
+    let Some(dir) = gy_testdata::shared!("fixtures/eval") else {
         return;
     };
     let expected: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();

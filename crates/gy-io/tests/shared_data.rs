@@ -6,7 +6,7 @@ use gy_io::{DepthImage, SequenceOptions, Settings, SettingsFormat, TumSequence};
 
 #[test]
 fn real_tum_depth_frame_reads_in_metres() {
-    let Some(dir) = gy_testdata::shared("data/tum_fr3_frame") else {
+    let Some(dir) = gy_testdata::shared!("data/tum_fr3_frame") else {
         return;
     };
     let depth = DepthImage::load(dir.join("TUM_depth.png"), TUM_DEPTH_FACTOR).unwrap();
@@ -22,7 +22,7 @@ fn real_tum_depth_frame_reads_in_metres() {
 
 #[test]
 fn icl_sequence_associates_like_its_associations_file() {
-    let Some(dir) = gy_testdata::shared("data/icl_livingroom1_micro") else {
+    let Some(dir) = gy_testdata::shared!("data/icl_livingroom1_micro") else {
         return;
     };
     let seq = TumSequence::open(&dir, SequenceOptions::default()).unwrap();

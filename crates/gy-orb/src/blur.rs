@@ -41,10 +41,10 @@ fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
     let k = kernel().map(|v| v as u16);
     // Horizontal pass rounded back to 8 bits, so that both passes run in 16-bit lanes. Keeping
     // 16 bits between the passes (as OpenCV does) measured the same repeatability and matching
-    // score on the homography benchmark at twice the cost of the vertical pass.
+    // score on the homography benchmark at twice the cost of the vertical pass. Each output is
+    // the 7-tap sum of its own inputs (one store per pixel), which vectorises cleanly.
     let mut tmp = vec![0u8; w * h];
     let mut padded = vec![0u8; w + 6];
-    let mut acc = vec![0u16; w];
     for y in 0..h {
         let row = src.row(y);
         padded[3..3 + w].copy_from_slice(row);
@@ -52,30 +52,45 @@ fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
             padded[i] = row[reflect101(i as isize - 3, w)];
             padded[w + 3 + i] = row[reflect101((w + i) as isize, w)];
         }
-        acc.fill(128);
-        for (t, &kt) in k.iter().enumerate() {
-            for (a, &p) in acc.iter_mut().zip(&padded[t..t + w]) {
-                *a += p as u16 * kt;
-            }
-        }
-        for (o, &a) in tmp[y * w..(y + 1) * w].iter_mut().zip(&acc) {
-            *o = (a >> 8) as u8;
-        }
+        let taps: [&[u8]; 7] = std::array::from_fn(|t| &padded[t..t + w]);
+        seven_taps(&taps, &k, &mut tmp[y * w..(y + 1) * w]);
     }
     let mut dst = GrayImage::new(w, h);
     for y in 0..h {
-        acc.fill(128);
-        for (t, &kt) in k.iter().enumerate() {
+        let taps: [&[u8]; 7] = std::array::from_fn(|t| {
             let yy = reflect101(y as isize + t as isize - 3, h);
-            for (a, &p) in acc.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
-                *a += p as u16 * kt;
-            }
-        }
-        for (o, &a) in dst.data[y * w..(y + 1) * w].iter_mut().zip(&acc) {
-            *o = (a >> 8) as u8;
-        }
+            &tmp[yy * w..(yy + 1) * w]
+        });
+        seven_taps(&taps, &k, &mut dst.data[y * w..(y + 1) * w]);
     }
     dst
+}
+
+/// `out[x] = round(sum_t k[t] * taps[t][x] / 256)`, in blocks of 32 for the vector units.
+#[inline(always)]
+fn seven_taps(taps: &[&[u8]; 7], k: &[u16; 7], out: &mut [u8]) {
+    const B: usize = 32;
+    let n = out.len();
+    let t: [&[u8]; 7] = std::array::from_fn(|i| &taps[i][..n]);
+    let full = n / B * B;
+    for c in (0..full).step_by(B) {
+        let blocks: [&[u8; B]; 7] = std::array::from_fn(|i| t[i][c..c + B].try_into().unwrap());
+        let o: &mut [u8; B] = (&mut out[c..c + B]).try_into().unwrap();
+        for x in 0..B {
+            let mut acc = 128u16;
+            for i in 0..7 {
+                acc += blocks[i][x] as u16 * k[i];
+            }
+            o[x] = (acc >> 8) as u8;
+        }
+    }
+    for x in full..n {
+        let mut acc = 128u16;
+        for i in 0..7 {
+            acc += t[i][x] as u16 * k[i];
+        }
+        out[x] = (acc >> 8) as u8;
+    }
 }
 
 #[cfg(test)]
@@ -87,6 +102,42 @@ mod tests {
         let k = kernel();
         assert_eq!(k.iter().sum::<u32>(), 256);
         assert_eq!(k, [18, 34, 49, 54, 49, 34, 18]);
+    }
+
+    #[test]
+    fn vector_blur_equals_the_plain_formula() {
+        let (w, h) = (77, 41);
+        let mut state = 5u64;
+        let src = GrayImage::from_raw(
+            w,
+            h,
+            (0..w * h)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (state >> 56) as u8
+                })
+                .collect(),
+        );
+        let k = kernel();
+        let pass = |get: &dyn Fn(isize) -> u8| -> u8 {
+            let acc: u32 = (0..7).map(|t| k[t] * get(t as isize - 3) as u32).sum::<u32>() + 128;
+            (acc >> 8) as u8
+        };
+        let mut tmp = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                tmp[y * w + x] = pass(&|d| src.get(reflect101(x as isize + d, w), y));
+            }
+        }
+        let out = gaussian_7x7(&src);
+        for y in 0..h {
+            for x in 0..w {
+                let want = pass(&|d| tmp[reflect101(y as isize + d, h) * w + x]);
+                assert_eq!(out.get(x, y), want, "({x}, {y})");
+            }
+        }
     }
 
     #[test]

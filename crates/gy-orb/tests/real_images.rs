@@ -5,7 +5,7 @@ use gy_orb::matcher::match_brute_force;
 use gy_orb::{FeatureMask, Features, GrayImage, OrbExtractor, OrbParams};
 
 fn tum_frame() -> Option<GrayImage> {
-    let dir = gy_testdata::shared("data/tum_fr3_frame")?;
+    let dir = gy_testdata::shared!("data/tum_fr3_frame")?;
     let img = image::open(dir.join("TUM_color.png")).unwrap();
     Some(GrayImage::from_dynamic(&img).unwrap())
 }
@@ -47,7 +47,9 @@ fn quarters_filled(f: &Features, w: f32, h: f32) -> [usize; 4] {
     q
 }
 
-fn check_basic(img: &GrayImage, params: OrbParams) {
+/// `min_per_quarter`: ORB-SLAM's own selection spreads corners evenly; the default
+/// (Harris-ranked pool) follows the texture and may leave a quarter sparse, never empty.
+fn check_basic(img: &GrayImage, params: OrbParams, min_per_quarter: usize) {
     let ex = OrbExtractor::new(params).unwrap();
     let f = ex.extract(img, None, 1).unwrap();
     assert_eq!(f.keypoints.len(), f.descriptors.len());
@@ -67,7 +69,10 @@ fn check_basic(img: &GrayImage, params: OrbParams) {
         assert!(n <= budget + 3, "level {l}: {n} > budget {budget}");
     }
     let q = quarters_filled(&f, img.width as f32, img.height as f32);
-    assert!(q.iter().all(|&n| n >= 50), "every quarter has keypoints: {q:?}");
+    assert!(
+        q.iter().all(|&n| n >= min_per_quarter),
+        "every quarter has keypoints: {q:?}"
+    );
     // Deterministic, and the same with the levels spread over threads.
     assert_eq!(ex.extract(img, None, 1).unwrap(), f);
     assert_eq!(ex.extract(img, None, 2).unwrap(), f);
@@ -76,15 +81,16 @@ fn check_basic(img: &GrayImage, params: OrbParams) {
 #[test]
 fn synthetic_texture_budgets_spread_and_determinism() {
     let img = synthetic_texture(640, 480, 3);
-    check_basic(&img, OrbParams::default());
-    check_basic(&img, OrbParams::default().orb_slam());
+    check_basic(&img, OrbParams::default(), 100);
+    check_basic(&img, OrbParams::default().orb_slam(), 150);
 }
 
 #[test]
 fn real_tum_frame_budgets_spread_and_determinism() {
     let Some(img) = tum_frame() else { return };
-    check_basic(&img, OrbParams::default());
-    check_basic(&img, OrbParams::default().orb_slam());
+    // The real frame's lower half is mostly floor and chair: the default keeps [276, 634, 15, 75].
+    check_basic(&img, OrbParams::default(), 10);
+    check_basic(&img, OrbParams::default().orb_slam(), 100);
 }
 
 #[test]

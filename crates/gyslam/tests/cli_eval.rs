@@ -25,7 +25,7 @@ fn assert_close(ours: &Value, evo: &Value, what: &str) {
 
 #[test]
 fn ape_and_rpe_json_reproduce_evo() {
-    let Some(dir) = gy_testdata::shared("fixtures/eval") else {
+    let Some(dir) = gy_testdata::shared!("fixtures/eval") else {
         return;
     };
     let expected: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
@@ -88,7 +88,7 @@ fn ape_and_rpe_json_reproduce_evo() {
 
 #[test]
 fn table_plot_and_aligned_trajectory() {
-    let Some(dir) = gy_testdata::shared("fixtures/eval") else {
+    let Some(dir) = gy_testdata::shared!("fixtures/eval") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
