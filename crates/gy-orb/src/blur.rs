@@ -43,7 +43,7 @@ fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
     // 16 bits between the passes (as OpenCV does) measured the same repeatability and matching
     // score on the homography benchmark at twice the cost of the vertical pass. Each output is
     // the 7-tap sum of its own inputs (one store per pixel), which vectorises cleanly.
-    let mut tmp = vec![0u8; w * h];
+    let mut tmp = crate::buffers::take(w * h);
     let mut padded = vec![0u8; w + 6];
     for y in 0..h {
         let row = src.row(y);
@@ -55,7 +55,7 @@ fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
         let taps: [&[u8]; 7] = std::array::from_fn(|t| &padded[t..t + w]);
         seven_taps(&taps, &k, &mut tmp[y * w..(y + 1) * w]);
     }
-    let mut dst = GrayImage::new(w, h);
+    let mut dst = GrayImage::pooled(w, h);
     for y in 0..h {
         let taps: [&[u8]; 7] = std::array::from_fn(|t| {
             let yy = reflect101(y as isize + t as isize - 3, h);
@@ -63,6 +63,7 @@ fn gaussian_7x7_impl(src: &GrayImage) -> GrayImage {
         });
         seven_taps(&taps, &k, &mut dst.data[y * w..(y + 1) * w]);
     }
+    crate::buffers::give(tmp);
     dst
 }
 

@@ -222,7 +222,8 @@ impl OrbExtractor {
                 });
             }
         }
-        let levels = pyramid::build(image, &self.inv_scale);
+        let upper = pyramid::build(image, &self.inv_scale);
+        let levels: Vec<&GrayImage> = std::iter::once(image).chain(upper.iter()).collect();
         let per_level: Vec<Features> = if threads > 1 {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -242,6 +243,9 @@ impl OrbExtractor {
                 .map(|(k, img)| self.extract_level(k, img, mask))
                 .collect()
         };
+        for level in upper {
+            level.recycle();
+        }
         let mut out = Features::default();
         for f in per_level {
             out.keypoints.extend(f.keypoints);
@@ -420,6 +424,7 @@ impl OrbExtractor {
             for kp in &keypoints {
                 d.push(self.describe(&blurred, kp));
             }
+            blurred.recycle();
             d
         };
         for kp in &mut keypoints {

@@ -19,6 +19,21 @@ impl GrayImage {
         }
     }
 
+    /// An image from this thread's buffer pool, contents unspecified: for outputs that are
+    /// written in full. Hand it back with [`GrayImage::recycle`].
+    pub(crate) fn pooled(width: usize, height: usize) -> Self {
+        GrayImage {
+            width,
+            height,
+            data: crate::buffers::take(width * height),
+        }
+    }
+
+    /// Return the buffer to this thread's pool.
+    pub(crate) fn recycle(self) {
+        crate::buffers::give(self.data);
+    }
+
     pub fn from_raw(width: usize, height: usize, data: Vec<u8>) -> Self {
         assert_eq!(data.len(), width * height, "buffer matches dimensions");
         GrayImage { width, height, data }

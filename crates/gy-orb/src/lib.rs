@@ -33,6 +33,7 @@ macro_rules! simd_dispatch {
 }
 
 mod blur;
+mod buffers;
 pub mod draw;
 mod error;
 mod extractor;

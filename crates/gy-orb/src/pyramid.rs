@@ -32,7 +32,7 @@ fn resize_bilinear_impl(src: &GrayImage, dst_w: usize, dst_h: usize) -> GrayImag
             (i as u32, w)
         })
         .unzip();
-    let mut out = GrayImage::new(dst_w, dst_h);
+    let mut out = GrayImage::pooled(dst_w, dst_h);
     let mut blended = vec![0u32; src.width + 1];
     for dy in 0..dst_h {
         let (y0, wy) = taps(dy, sy, src.height);
@@ -116,15 +116,13 @@ pub fn level_sizes(w: usize, h: usize, inv_scales: &[f32]) -> Vec<(usize, usize)
         .collect()
 }
 
+/// Levels 1.. of the pyramid (level 0 is the image itself), in pooled buffers: give them back
+/// with [`GrayImage::recycle`].
 pub fn build(image: &GrayImage, inv_scales: &[f32]) -> Vec<GrayImage> {
     let sizes = level_sizes(image.width, image.height, inv_scales);
-    let mut levels: Vec<GrayImage> = Vec::with_capacity(sizes.len());
-    for (k, &(w, h)) in sizes.iter().enumerate() {
-        let level = if k == 0 {
-            image.clone()
-        } else {
-            resize_bilinear(&levels[k - 1], w, h)
-        };
+    let mut levels: Vec<GrayImage> = Vec::with_capacity(sizes.len().saturating_sub(1));
+    for &(w, h) in sizes.iter().skip(1) {
+        let level = resize_bilinear(levels.last().unwrap_or(image), w, h);
         levels.push(level);
     }
     levels
