@@ -12,23 +12,26 @@ const BLOCK: isize = 7;
 #[inline(always)]
 pub fn harris_response(img: &GrayImage, x: usize, y: usize) -> f32 {
     let w = img.width;
-    let r = (BLOCK / 2) as usize;
-    // The 9x9 window the 7x7 block of 3x3 Sobel gradients reads.
-    let rows: [&[u8]; 9] = std::array::from_fn(|k| {
-        let yy = y + k - r - 1;
-        &img.data[yy * w + x - r - 1..yy * w + x + r + 2]
-    });
+    // Sobel separated: per row of the 9x9 window, the horizontal difference `dx` and the
+    // horizontal smoothing `sx` of the 7 centre columns; then Ix = dx(up) + 2 dx + dx(down) and
+    // Iy = sx(down) - sx(up). Half the arithmetic of 49 full 3x3 Sobels.
+    let mut dx = [[0i32; 7]; 9];
+    let mut sx = [[0i32; 7]; 9];
+    for j in 0..9 {
+        let yy = y + j - 4;
+        let row = &img.data[yy * w + x - 4..yy * w + x + 5];
+        for i in 0..7 {
+            let (l, c, r) = (row[i] as i32, row[i + 1] as i32, row[i + 2] as i32);
+            dx[j][i] = r - l;
+            sx[j][i] = l + 2 * c + r;
+        }
+    }
     // |Ix|, |Iy| <= 1020, so 49 products fit in i32.
     let (mut a, mut b, mut c) = (0i32, 0i32, 0i32);
     for j in 1..8 {
-        let (up, mid, down) = (rows[j - 1], rows[j], rows[j + 1]);
-        for i in 1..8 {
-            let px = |row: &[u8], o: usize| row[o] as i32;
-            let ix = (px(up, i + 1) - px(up, i - 1))
-                + 2 * (px(mid, i + 1) - px(mid, i - 1))
-                + (px(down, i + 1) - px(down, i - 1));
-            let iy =
-                (px(down, i - 1) - px(up, i - 1)) + 2 * (px(down, i) - px(up, i)) + (px(down, i + 1) - px(up, i + 1));
+        for i in 0..7 {
+            let ix = dx[j - 1][i] + 2 * dx[j][i] + dx[j + 1][i];
+            let iy = sx[j + 1][i] - sx[j - 1][i];
             a += ix * ix;
             b += iy * iy;
             c += ix * iy;
@@ -43,6 +46,48 @@ pub fn harris_response(img: &GrayImage, x: usize, y: usize) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 49 full 3x3 Sobels, as OpenCV's `HarrisResponses` writes it.
+    fn reference(img: &GrayImage, x: usize, y: usize) -> f32 {
+        let w = img.width as isize;
+        let (mut a, mut b, mut c) = (0i64, 0i64, 0i64);
+        for dy in -3isize..=3 {
+            for dx in -3isize..=3 {
+                let o = (y as isize + dy) * w + x as isize + dx;
+                let p = |off: isize| img.data[(o + off) as usize] as i64;
+                let ix = (p(-w + 1) - p(-w - 1)) + 2 * (p(1) - p(-1)) + (p(w + 1) - p(w - 1));
+                let iy = (p(w - 1) - p(-w - 1)) + 2 * (p(w) - p(-w)) + (p(w + 1) - p(-w + 1));
+                a += ix * ix;
+                b += iy * iy;
+                c += ix * iy;
+            }
+        }
+        let s = 1.0 / ((4 * 7 * 255) as f64).powi(2);
+        let (a, b, c) = (a as f64 * s, b as f64 * s, c as f64 * s);
+        ((a * b - c * c) - HARRIS_K as f64 * (a + b) * (a + b)) as f32
+    }
+
+    #[test]
+    fn separated_sobel_equals_the_full_one() {
+        let mut state = 3u64;
+        let img = GrayImage::from_raw(
+            24,
+            20,
+            (0..480)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (state >> 56) as u8
+                })
+                .collect(),
+        );
+        for y in 4..16 {
+            for x in 4..20 {
+                assert_eq!(harris_response(&img, x, y), reference(&img, x, y), "({x}, {y})");
+            }
+        }
+    }
 
     #[test]
     fn corners_score_higher_than_edges_and_flats() {
