@@ -108,19 +108,7 @@ mod tests {
     #[test]
     fn vector_blur_equals_the_plain_formula() {
         let (w, h) = (77, 41);
-        let mut state = 5u64;
-        let src = GrayImage::from_raw(
-            w,
-            h,
-            (0..w * h)
-                .map(|_| {
-                    state = state
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    (state >> 56) as u8
-                })
-                .collect(),
-        );
+        let src = crate::gray::noise_image(w, h, 5);
         let k = kernel();
         let pass = |get: &dyn Fn(isize) -> u8| -> u8 {
             let acc: u32 = (0..7).map(|t| k[t] * get(t as isize - 3) as u32).sum::<u32>() + 128;

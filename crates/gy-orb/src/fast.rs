@@ -343,6 +343,7 @@ pub fn detect(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gray::noise_image;
 
     /// Literal FAST-9 definition, for checking the fast path.
     fn is_corner_slow(img: &GrayImage, x: usize, y: usize, t: i32) -> bool {
@@ -353,19 +354,6 @@ mod tests {
             .collect();
         (0..16).any(|s| (0..9).all(|k| vals[(s + k) % 16] > p + t))
             || (0..16).any(|s| (0..9).all(|k| vals[(s + k) % 16] < p - t))
-    }
-
-    fn noise_image(w: usize, h: usize, seed: u64) -> GrayImage {
-        let mut state = seed;
-        let data = (0..w * h)
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (state >> 56) as u8
-            })
-            .collect();
-        GrayImage::from_raw(w, h, data)
     }
 
     #[test]

@@ -76,6 +76,21 @@ impl GrayImage {
     }
 }
 
+/// Seeded uniform byte noise, for the crate's tests.
+#[cfg(test)]
+pub(crate) fn noise_image(w: usize, h: usize, seed: u64) -> GrayImage {
+    let mut state = seed;
+    let data = (0..w * h)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 56) as u8
+        })
+        .collect();
+    GrayImage::from_raw(w, h, data)
+}
+
 #[inline]
 fn luma(r: u8, g: u8, b: u8) -> u8 {
     ((r as u32 * 4899 + g as u32 * 9617 + b as u32 * 1868 + (1 << 13)) >> 14) as u8

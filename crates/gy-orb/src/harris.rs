@@ -69,19 +69,7 @@ mod tests {
 
     #[test]
     fn separated_sobel_equals_the_full_one() {
-        let mut state = 3u64;
-        let img = GrayImage::from_raw(
-            24,
-            20,
-            (0..480)
-                .map(|_| {
-                    state = state
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    (state >> 56) as u8
-                })
-                .collect(),
-        );
+        let img = crate::gray::noise_image(24, 20, 3);
         for y in 4..16 {
             for x in 4..20 {
                 assert_eq!(harris_response(&img, x, y), reference(&img, x, y), "({x}, {y})");

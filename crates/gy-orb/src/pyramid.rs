@@ -168,17 +168,8 @@ mod tests {
 
     #[test]
     fn vector_resize_equals_the_plain_formula() {
-        let mut state = 77u64;
         for &(w, h, dw, dh) in &[(640, 480, 533, 400), (101, 37, 84, 31), (40, 40, 33, 33), (9, 7, 8, 6)] {
-            let data = (0..w * h)
-                .map(|_| {
-                    state = state
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    (state >> 56) as u8
-                })
-                .collect();
-            let src = GrayImage::from_raw(w, h, data);
+            let src = crate::gray::noise_image(w, h, 77 + w as u64);
             assert_eq!(
                 resize_bilinear(&src, dw, dh),
                 reference(&src, dw, dh),
