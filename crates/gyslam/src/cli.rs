@@ -28,10 +28,87 @@ pub enum Command {
         #[command(subcommand)]
         command: OrbCommand,
     },
+    /// Synthetic dynamic RGB-D sequences with exact ground truth (TUM layout).
+    Sim(SimArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         command: BenchCommand,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SceneArg {
+    Room,
+    PlantFactory,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CameraArg {
+    Xyz,
+    Rpy,
+    Halfsphere,
+    Static,
+    WheeledSlow,
+    WheeledFast,
+    Handheld,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AgentsArg {
+    None,
+    Sitting,
+    Walking,
+}
+
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct SimArgs {
+    #[command(subcommand)]
+    pub command: Option<SimCommand>,
+    #[command(flatten)]
+    pub sequence: SimSequenceArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct SimSequenceArgs {
+    /// Scene: an office-like room or a plant-factory aisle.
+    #[arg(long, value_enum, default_value = "room")]
+    pub scene: SceneArg,
+    /// Camera motion (TUM-like, or the transport robot's).
+    #[arg(long, value_enum, default_value = "xyz")]
+    pub camera: CameraArg,
+    /// Moving people (and robots in the plant factory).
+    #[arg(long, value_enum, default_value = "walking")]
+    pub agents: AgentsArg,
+    /// Seed: the same arguments give bit-identical files.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Number of frames.
+    #[arg(long, default_value_t = 900)]
+    pub frames: usize,
+    /// Frame rate.
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Image size WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x480")]
+    pub size: String,
+    /// Output folder (TUM RGB-D layout).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// The benchmark set: ten sequences (room and plant-factory, static to walking).
+    Suite {
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Frames per sequence (default 30 s at 30 FPS).
+        #[arg(long, default_value_t = 900)]
+        frames: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 

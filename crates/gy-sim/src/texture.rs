@@ -1,0 +1,290 @@
+//! Procedural textures, generated once per scene from the seed into small tiling images and
+//! sampled bilinearly: real feature trackers need texture (corners at several scales), and a
+//! lookup is far cheaper per pixel than evaluating noise.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A tiling RGB texture covering `metres` x `metres` of surface.
+#[derive(Debug, Clone)]
+pub struct Texture {
+    pub size: usize,
+    pub metres: f32,
+    pub rgb: Vec<[f32; 3]>,
+}
+
+impl Texture {
+    /// Bilinear, wrapping lookup at surface coordinates `(u, v)` in metres; colours in 0..255.
+    #[inline]
+    pub fn sample(&self, u: f32, v: f32) -> [f32; 3] {
+        let n = self.size as f32;
+        let x = (u / self.metres * n).rem_euclid(n);
+        let y = (v / self.metres * n).rem_euclid(n);
+        let (x0, y0) = (x.floor() as usize % self.size, y.floor() as usize % self.size);
+        let (x1, y1) = ((x0 + 1) % self.size, (y0 + 1) % self.size);
+        let (fx, fy) = (x - x.floor(), y - y.floor());
+        let p = |xx: usize, yy: usize| self.rgb[yy * self.size + xx];
+        let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
+        std::array::from_fn(|k| (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy)
+    }
+}
+
+/// The kinds of surface the scenes use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TextureKind {
+    FloorTiles,
+    Concrete,
+    FloorMarking,
+    Wallpaper,
+    BareWhite,
+    Poster,
+    Wood,
+    Books,
+    Metal,
+    PlantTray,
+    Cardboard,
+    Cloth([u8; 3]),
+    Skin,
+    RobotBody,
+    Screen,
+}
+
+/// Smooth value noise in [0, 1] on a periodic lattice of `cells` per side (tiles seamlessly).
+struct Noise {
+    cells: usize,
+    values: Vec<f32>,
+}
+
+impl Noise {
+    fn new(rng: &mut ChaCha8Rng, cells: usize) -> Self {
+        Noise {
+            cells,
+            values: (0..cells * cells).map(|_| rng.gen::<f32>()).collect(),
+        }
+    }
+
+    fn at(&self, x: f32, y: f32) -> f32 {
+        let n = self.cells;
+        let (fx, fy) = (x * n as f32, y * n as f32);
+        let (x0, y0) = (fx.floor() as isize, fy.floor() as isize);
+        let (tx, ty) = (fx - x0 as f32, fy - y0 as f32);
+        let s = |t: f32| t * t * (3.0 - 2.0 * t);
+        let (sx, sy) = (s(tx), s(ty));
+        let g = |i: isize, j: isize| {
+            self.values[(j.rem_euclid(n as isize) as usize) * n + i.rem_euclid(n as isize) as usize]
+        };
+        let a = g(x0, y0) * (1.0 - sx) + g(x0 + 1, y0) * sx;
+        let b = g(x0, y0 + 1) * (1.0 - sx) + g(x0 + 1, y0 + 1) * sx;
+        a * (1.0 - sy) + b * sy
+    }
+}
+
+/// Fractal noise (octaves of value noise) in about [0, 1].
+fn fbm(octaves: &[Noise], x: f32, y: f32) -> f32 {
+    let mut sum = 0.0;
+    let mut amp = 0.5;
+    let mut norm = 0.0;
+    for o in octaves {
+        sum += amp * o.at(x, y);
+        norm += amp;
+        amp *= 0.5;
+    }
+    sum / norm
+}
+
+fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    std::array::from_fn(|k| a[k] * (1.0 - t) + b[k] * t)
+}
+
+fn scale(c: [f32; 3], s: f32) -> [f32; 3] {
+    c.map(|v| (v * s).clamp(0.0, 255.0))
+}
+
+fn rand_colour(rng: &mut ChaCha8Rng) -> [f32; 3] {
+    [
+        rng.gen_range(20.0..235.0),
+        rng.gen_range(20.0..235.0),
+        rng.gen_range(20.0..235.0),
+    ]
+}
+
+/// Generate a texture of `kind`, deterministic for `seed`.
+pub fn generate(kind: TextureKind, seed: u64) -> Texture {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let size = 256usize;
+    let octaves: Vec<Noise> = [4usize, 8, 16, 32, 64]
+        .iter()
+        .map(|&c| Noise::new(&mut rng, c))
+        .collect();
+    let mut rgb = vec![[0.0f32; 3]; size * size];
+    let metres;
+    // Shapes painted on top for posters, books, labels, robot panels.
+    let mut rects: Vec<(f32, f32, f32, f32, [f32; 3])> = Vec::new();
+    match kind {
+        TextureKind::Poster => {
+            metres = 1.0;
+            for _ in 0..60 {
+                let (x, y) = (rng.gen::<f32>(), rng.gen::<f32>());
+                let (w, h) = (rng.gen_range(0.03..0.35), rng.gen_range(0.02..0.3));
+                rects.push((x, y, w, h, rand_colour(&mut rng)));
+            }
+        }
+        TextureKind::Books => {
+            metres = 1.0;
+            let mut x = 0.0;
+            while x < 1.0 {
+                let w = rng.gen_range(0.02..0.06);
+                rects.push((x, rng.gen_range(0.0..0.25), w, 1.0, rand_colour(&mut rng)));
+                x += w;
+            }
+        }
+        TextureKind::Cardboard => {
+            metres = 0.6;
+            // A white label with a barcode.
+            rects.push((0.15, 0.2, 0.5, 0.3, [235.0, 235.0, 230.0]));
+            let mut x = 0.18;
+            while x < 0.6 {
+                let w = rng.gen_range(0.004..0.015);
+                rects.push((x, 0.3, w, 0.15, [20.0, 20.0, 20.0]));
+                x += w + rng.gen_range(0.004..0.015);
+            }
+        }
+        TextureKind::RobotBody => {
+            metres = 1.0;
+            for k in 0..6 {
+                rects.push((0.05 + 0.16 * k as f32, 0.1, 0.08, 0.25, [30.0, 30.0, 35.0]));
+            }
+            rects.push((0.1, 0.55, 0.6, 0.12, [240.0, 240.0, 240.0]));
+            for _ in 0..12 {
+                rects.push((
+                    rng.gen_range(0.1..0.7),
+                    rng.gen_range(0.57..0.64),
+                    0.02,
+                    0.05,
+                    [10.0, 10.0, 10.0],
+                ));
+            }
+        }
+        TextureKind::Screen => {
+            metres = 0.6;
+            for _ in 0..25 {
+                rects.push((
+                    rng.gen_range(0.05..0.9),
+                    rng.gen_range(0.05..0.9),
+                    rng.gen_range(0.02..0.2),
+                    rng.gen_range(0.01..0.05),
+                    rand_colour(&mut rng),
+                ));
+            }
+        }
+        TextureKind::FloorTiles | TextureKind::Concrete | TextureKind::FloorMarking => metres = 2.0,
+        TextureKind::PlantTray => {
+            metres = 0.6;
+            for _ in 0..40 {
+                let c = [
+                    rng.gen_range(40.0..90.0),
+                    rng.gen_range(120.0..210.0),
+                    rng.gen_range(30.0..80.0),
+                ];
+                let s = rng.gen_range(0.03..0.09);
+                rects.push((rng.gen::<f32>(), rng.gen::<f32>(), s, s, c));
+            }
+        }
+        _ => metres = 1.0,
+    }
+    for y in 0..size {
+        for x in 0..size {
+            let (u, v) = (x as f32 / size as f32, y as f32 / size as f32);
+            let n = fbm(&octaves, u, v);
+            let fine = octaves[4].at(u, v);
+            let mut c = match kind {
+                TextureKind::FloorTiles => {
+                    let grout = (u * 4.0).fract() < 0.03 || (v * 4.0).fract() < 0.03;
+                    let tile = octaves[0].at((u * 4.0).floor() / 4.0 + 0.01, (v * 4.0).floor() / 4.0 + 0.01);
+                    if grout {
+                        [70.0, 70.0, 75.0]
+                    } else {
+                        scale([185.0, 170.0, 150.0], 0.75 + 0.35 * tile + 0.25 * (n - 0.5))
+                    }
+                }
+                TextureKind::Concrete => scale([150.0, 150.0, 145.0], 0.7 + 0.6 * n),
+                TextureKind::FloorMarking => {
+                    let stripe = (v * 2.0).fract() < 0.08
+                        || ((u * 6.0).fract() < 0.5 && (v * 2.0).fract() > 0.46 && (v * 2.0).fract() < 0.5);
+                    if stripe {
+                        scale([230.0, 190.0, 30.0], 0.85 + 0.3 * fine)
+                    } else {
+                        scale([140.0, 140.0, 135.0], 0.7 + 0.6 * n)
+                    }
+                }
+                TextureKind::Wallpaper => {
+                    let motif = ((u * 10.0).fract() - 0.5).abs() < 0.12 && ((v * 10.0).fract() - 0.5).abs() < 0.12;
+                    let base = scale([200.0, 190.0, 170.0], 0.8 + 0.4 * n);
+                    if motif {
+                        scale([120.0, 90.0, 80.0], 0.8 + 0.4 * fine)
+                    } else {
+                        base
+                    }
+                }
+                TextureKind::BareWhite => scale([242.0, 242.0, 240.0], 0.995 + 0.01 * fine),
+                TextureKind::Poster | TextureKind::Screen => scale([225.0, 225.0, 220.0], 0.9 + 0.2 * n),
+                TextureKind::Wood => {
+                    let grain = ((v * 40.0 + 6.0 * n).sin() * 0.5 + 0.5) * 0.3;
+                    scale([150.0, 100.0, 60.0], 0.75 + grain + 0.2 * fine)
+                }
+                TextureKind::Books => scale([60.0, 50.0, 40.0], 0.8 + 0.4 * n),
+                TextureKind::Metal => scale(
+                    [160.0, 165.0, 170.0],
+                    0.75 + 0.3 * octaves[1].at(u * 0.2, v) + 0.2 * fine,
+                ),
+                TextureKind::PlantTray => scale([70.0, 50.0, 35.0], 0.6 + 0.8 * n),
+                TextureKind::Cardboard => scale([185.0, 145.0, 95.0], 0.8 + 0.35 * n),
+                TextureKind::Cloth(c) => {
+                    let folds = 0.85 + 0.3 * octaves[1].at(u, v * 0.3);
+                    scale([c[0] as f32, c[1] as f32, c[2] as f32], folds + 0.15 * (fine - 0.5))
+                }
+                TextureKind::Skin => scale([220.0, 170.0, 140.0], 0.85 + 0.25 * n),
+                TextureKind::RobotBody => scale([235.0, 120.0, 30.0], 0.8 + 0.3 * n),
+            };
+            for &(rx, ry, rw, rh, colour) in &rects {
+                let inside = |a: f32, lo: f32, len: f32| {
+                    let d = (a - lo).rem_euclid(1.0);
+                    d < len
+                };
+                if inside(u, rx, rw) && inside(v, ry, rh) {
+                    c = mix(colour, scale(colour, 0.8 + 0.4 * fine), 0.5);
+                }
+            }
+            rgb[y * size + x] = c;
+        }
+    }
+    Texture { size, metres, rgb }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn textures_are_deterministic_and_tile() {
+        let a = generate(TextureKind::Poster, 5);
+        let b = generate(TextureKind::Poster, 5);
+        assert_eq!(a.rgb, b.rgb);
+        assert_ne!(a.rgb, generate(TextureKind::Poster, 6).rgb);
+        let p = a.sample(0.25, 0.5);
+        let q = a.sample(0.25 + a.metres, 0.5 - 2.0 * a.metres);
+        for k in 0..3 {
+            assert!((p[k] - q[k]).abs() < 1e-2, "wraps");
+        }
+    }
+
+    #[test]
+    fn the_bare_wall_is_nearly_uniform_and_posters_are_not() {
+        let spread = |t: &Texture| {
+            let g: Vec<f32> = t.rgb.iter().map(|c| c[1]).collect();
+            g.iter().cloned().fold(f32::MIN, f32::max) - g.iter().cloned().fold(f32::MAX, f32::min)
+        };
+        assert!(spread(&generate(TextureKind::BareWhite, 1)) < 4.0);
+        assert!(spread(&generate(TextureKind::Poster, 1)) > 100.0);
+    }
+}
