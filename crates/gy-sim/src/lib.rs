@@ -10,6 +10,7 @@
 
 pub mod agents;
 pub mod camera_motion;
+pub mod dataset;
 pub mod mesh;
 pub mod raster;
 pub mod render;
@@ -18,6 +19,7 @@ pub mod sensor;
 pub mod sequence;
 pub mod texture;
 
+pub use dataset::write_detection_dataset;
 pub use sequence::{write_sequence, AgentsKind, CameraKind, SceneKind, SimConfig};
 
 /// YOLO class ids of the benchmark (and of the GY detector).

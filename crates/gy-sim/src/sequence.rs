@@ -111,7 +111,8 @@ fn rect_loop(x0: f64, y0: f64, x1: f64, y1: f64) -> PathLoop {
 
 impl World {
     pub fn new(config: SimConfig) -> Result<World, SimError> {
-        if config.frames == 0 || !config.fps.is_finite() || config.fps <= 0.0 || config.width < 64 || config.height < 48 {
+        if config.frames == 0 || !config.fps.is_finite() || config.fps <= 0.0 || config.width < 64 || config.height < 48
+        {
             return Err(SimError::Invalid(format!(
                 "need frames > 0, fps > 0 and at least 64x48 pixels (got {} frames, {} fps, {}x{})",
                 config.frames, config.fps, config.width, config.height
@@ -347,20 +348,25 @@ impl World {
     /// Render frame `i`: noisy RGB, raw depth, instance mask.
     pub fn frame(&self, i: usize) -> FrameData {
         let t = self.frame_time(i);
+        let exposure = 1.0 + 0.06 * (2.0 * std::f64::consts::PI * t / 7.0 + self.config.seed as f64).sin() as f32;
+        let noise_seed = self.config.seed.wrapping_mul(1_000_003) ^ (i as u64).wrapping_mul(0x9E37_79B9);
+        self.render_at(t, &self.motion.pose(t), exposure, noise_seed)
+    }
+
+    /// Render the world at time `t` from camera pose `pose`, with an exposure gain and the seed
+    /// of the sensor noise.
+    pub fn render_at(&self, t: f64, pose: &gy_geom::Se3, exposure: f32, noise_seed: u64) -> FrameData {
         let mut tris = self.scene.mesh.triangles.clone();
         tris.extend(self.dynamic_mesh(t).triangles);
-        let pose = self.motion.pose(t);
-        let exposure = 1.0 + 0.06 * (2.0 * std::f64::consts::PI * t / 7.0 + self.config.seed as f64).sin() as f32;
         let r = render(
             &tris,
             &self.scene.materials,
             &self.scene.lights,
-            &pose,
+            pose,
             &self.camera,
             exposure,
         );
-        let mut rng =
-            ChaCha8Rng::seed_from_u64(self.config.seed.wrapping_mul(1_000_003) ^ (i as u64).wrapping_mul(0x9E37_79B9));
+        let mut rng = ChaCha8Rng::seed_from_u64(noise_seed);
         let depth = depth_to_raw(&r.depth, &r.cos_view, r.width, r.height, &mut rng);
         let mut rgb = r.rgb;
         colour_noise(&mut rgb, 2.0, &mut rng);
@@ -430,14 +436,20 @@ pub struct SequenceSummary {
     pub static_points: usize,
 }
 
-fn write_file(path: &Path, data: impl AsRef<[u8]>) -> Result<(), SimError> {
+pub(crate) fn write_file(path: &Path, data: impl AsRef<[u8]>) -> Result<(), SimError> {
     std::fs::write(path, data).map_err(|source| SimError::Write {
         path: path.to_path_buf(),
         source,
     })
 }
 
-fn write_png(path: &Path, width: usize, height: usize, data: &[u8], colour: ExtendedColorType) -> Result<(), SimError> {
+pub(crate) fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    data: &[u8],
+    colour: ExtendedColorType,
+) -> Result<(), SimError> {
     let file = std::fs::File::create(path).map_err(|source| SimError::Write {
         path: path.to_path_buf(),
         source,

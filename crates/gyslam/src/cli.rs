@@ -110,6 +110,19 @@ pub enum SimCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// A YOLO dataset of person / robot / package (images/, labels/, data.yaml).
+    DetectionDataset {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of images (a tenth go to the validation split).
+        #[arg(long)]
+        images: usize,
+        /// Image size WIDTHxHEIGHT.
+        #[arg(long, default_value = "640x480")]
+        size: String,
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]

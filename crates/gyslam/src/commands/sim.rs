@@ -11,6 +11,12 @@ use std::time::Instant;
 pub fn run(args: SimArgs) -> Result<()> {
     match args.command {
         Some(SimCommand::Suite { out, frames, seed }) => suite(&out, frames, seed),
+        Some(SimCommand::DetectionDataset {
+            seed,
+            images,
+            size,
+            out,
+        }) => detection_dataset(seed, images, &size, &out),
         None => {
             let out = args
                 .sequence
@@ -61,6 +67,33 @@ fn config(a: &SimSequenceArgs) -> Result<SimConfig> {
     })
 }
 
+fn detection_dataset(seed: u64, images: usize, size: &str, out: &Path) -> Result<()> {
+    let (width, height) = parse_size(size)?;
+    let bar = ProgressBar::new(images as u64).with_style(
+        ProgressStyle::with_template("detection dataset {bar:40} {pos}/{len} images ({per_sec}, eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t = Instant::now();
+    let labels = gy_sim::write_detection_dataset(seed, images, width, height, out, &|n| bar.set_position(n as u64))
+        .map_err(sim_error)
+        .with_context(|| format!("writing {}", out.display()))?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {images} images, {labels} labels in {:.1} s",
+        out.display(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The simulator's option errors are the user's input.
+fn sim_error(e: gy_sim::SimError) -> anyhow::Error {
+    match e {
+        gy_sim::SimError::Invalid(m) => anyhow::Error::new(BadInput(m)),
+        other => anyhow::Error::new(other),
+    }
+}
+
 fn generate(cfg: &SimConfig, out: &Path, name: &str) -> Result<()> {
     let bar = ProgressBar::new(cfg.frames as u64).with_style(
         ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} frames ({per_sec}, eta {eta})")
@@ -69,10 +102,7 @@ fn generate(cfg: &SimConfig, out: &Path, name: &str) -> Result<()> {
     bar.set_message(name.to_string());
     let t = Instant::now();
     let summary = write_sequence(cfg, out, &|n| bar.set_position(n as u64))
-        .map_err(|e| match e {
-            gy_sim::SimError::Invalid(m) => anyhow::Error::new(BadInput(m)),
-            other => anyhow::Error::new(other),
-        })
+        .map_err(sim_error)
         .with_context(|| format!("writing {}", out.display()))?;
     bar.finish_and_clear();
     let secs = t.elapsed().as_secs_f64();

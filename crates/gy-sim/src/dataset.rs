@@ -1,0 +1,173 @@
+//! A YOLO detection dataset of the benchmark's classes (0 person, 1 robot, 2 package) from the
+//! simulator: random viewpoints (often aimed at an agent), times, exposures and both scenes, so
+//! people, robots and packages appear at many scales, poses, truncations and occlusions against
+//! varied clutter. Layout as ultralytics/yolov5 expect: images/{train,val}, labels/{train,val},
+//! data.yaml.
+
+use crate::agents::Robot;
+use crate::camera_motion::{look_at, PathLoop};
+use crate::sequence::{write_file, write_png, World};
+use crate::texture::TextureKind;
+use crate::{AgentsKind, CameraKind, SceneKind, SimConfig, SimError, CLASS_NAMES, CLASS_PACKAGE, CLASS_ROBOT};
+use gy_geom::Vec3;
+use image::ExtendedColorType;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Share of images in the validation split.
+pub const VAL_FRACTION: f64 = 0.1;
+/// Different worlds (scene x agent layout) the images are drawn from.
+const WORLDS: usize = 8;
+
+fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError> {
+    let scene = if k % 2 == 0 {
+        SceneKind::Room
+    } else {
+        SceneKind::PlantFactory
+    };
+    let agents = if k % 4 < 2 {
+        AgentsKind::Walking
+    } else {
+        AgentsKind::Sitting
+    };
+    let cfg = SimConfig {
+        scene,
+        camera: CameraKind::Static,
+        agents,
+        seed: seed.wrapping_mul(31).wrapping_add(k as u64),
+        frames: 1,
+        fps: 30.0,
+        width,
+        height,
+    };
+    let mut w = World::new(cfg)?;
+    // Robots with and without cargo in every world, so all classes appear everywhere.
+    let (x0, x1, y0, y1) = w.scene.walk_area;
+    let body = w.scene.materials.get(TextureKind::RobotBody, k as u64, cfg.seed);
+    let dark = w.scene.materials.get(TextureKind::Cloth([25, 25, 28]), 1, cfg.seed);
+    let card = w.scene.materials.get(TextureKind::Cardboard, 0, cfg.seed);
+    for r in 0..2 {
+        let instance = w.scene.new_instance(CLASS_ROBOT, true);
+        let cargo = (r == 0).then(|| (w.scene.new_instance(CLASS_PACKAGE, true), card));
+        let inset = 0.3 + 0.2 * r as f64;
+        let path = PathLoop::new(vec![
+            Vec3::new(x0 + inset, y0 + inset, 0.0),
+            Vec3::new(x1 - inset, y0 + inset, 0.0),
+            Vec3::new(x1 - inset, y1 - inset, 0.0),
+            Vec3::new(x0 + inset, y1 - inset, 0.0),
+        ]);
+        w.robots.push(Robot {
+            instance,
+            body,
+            dark,
+            path,
+            speed: 0.5,
+            phase: 7.0 * r as f64,
+            cargo,
+        });
+    }
+    Ok(w)
+}
+
+/// Write `images` images (and labels) to `out`; `progress` gets the number done.
+pub fn write_detection_dataset(
+    seed: u64,
+    images: usize,
+    width: u32,
+    height: u32,
+    out: &Path,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<usize, SimError> {
+    if images == 0 {
+        return Err(SimError::Invalid("--images must be at least 1".into()));
+    }
+    let worlds = (0..WORLDS)
+        .map(|k| world(k, seed, width, height))
+        .collect::<Result<Vec<_>, _>>()?;
+    for split in ["train", "val"] {
+        for kind in ["images", "labels"] {
+            let d = out.join(kind).join(split);
+            std::fs::create_dir_all(&d).map_err(|source| SimError::Write {
+                path: d.clone(),
+                source,
+            })?;
+        }
+    }
+    let n_val = ((images as f64 * VAL_FRACTION).round() as usize)
+        .clamp(usize::from(images > 1), images.saturating_sub(1).max(1));
+    let done = AtomicUsize::new(0);
+    let labels_total = AtomicUsize::new(0);
+    (0..images).into_par_iter().try_for_each(|i| -> Result<(), SimError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
+        let w = &worlds[i % WORLDS];
+        let t = rng.gen_range(0.0..120.0);
+        let (x0, x1, y0, y1) = w.scene.walk_area;
+        let agents: Vec<Vec3> = {
+            let m = w.dynamic_mesh(t);
+            let mut centres: Vec<(u16, Vec3, usize)> = Vec::new();
+            for tri in &m.triangles {
+                match centres.iter_mut().find(|c| c.0 == tri.instance) {
+                    Some(c) => {
+                        c.1 += tri.v[0];
+                        c.2 += 1;
+                    }
+                    None => centres.push((tri.instance, tri.v[0], 1)),
+                }
+            }
+            centres.into_iter().map(|(_, s, n)| s / n as f64).collect()
+        };
+        // Aim at an agent most of the time, from 1 to 6 m, at robot to standing eye height.
+        let height = rng.gen_range(0.3..1.9);
+        let (position, target) = if !agents.is_empty() && rng.gen::<f64>() < 0.8 {
+            let a = agents[rng.gen_range(0..agents.len())];
+            let dist = rng.gen_range(1.0..6.0);
+            let ang = rng.gen_range(0.0..std::f64::consts::TAU);
+            let p = Vec3::new(
+                (a.x + dist * ang.cos()).clamp(x0 - 0.5, x1 + 0.5),
+                (a.y + dist * ang.sin()).clamp(y0 - 0.5, y1 + 0.5),
+                height,
+            );
+            let jitter = Vec3::new(
+                rng.gen_range(-0.6..0.6),
+                rng.gen_range(-0.6..0.6),
+                rng.gen_range(-0.4..0.4),
+            );
+            (p, a + jitter)
+        } else {
+            let p = Vec3::new(rng.gen_range(x0..x1), rng.gen_range(y0..y1), height);
+            let yaw = rng.gen_range(0.0..std::f64::consts::TAU);
+            (p, p + Vec3::new(yaw.cos(), yaw.sin(), rng.gen_range(-0.4..0.3)))
+        };
+        let pose = look_at(position, target);
+        let exposure = rng.gen_range(0.6..1.4);
+        let f = w.render_at(t, &pose, exposure, rng.gen());
+        let split = if i < n_val { "val" } else { "train" };
+        let name = format!("{i:06}");
+        write_png(
+            &out.join(format!("images/{split}/{name}.png")),
+            f.width,
+            f.height,
+            &f.rgb,
+            ExtendedColorType::Rgb8,
+        )?;
+        let mut text = String::new();
+        let labels = w.labels(&f.instance, f.width, f.height);
+        for (c, x, y, bw, bh) in &labels {
+            let _ = writeln!(text, "{c} {x:.6} {y:.6} {bw:.6} {bh:.6}");
+        }
+        labels_total.fetch_add(labels.len(), Ordering::Relaxed);
+        write_file(&out.join(format!("labels/{split}/{name}.txt")), text)?;
+        progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+        Ok(())
+    })?;
+    let names = CLASS_NAMES.map(|n| n.to_string()).join(", ");
+    write_file(
+        &out.join("data.yaml"),
+        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", out.display()),
+    )?;
+    Ok(labels_total.into_inner())
+}
