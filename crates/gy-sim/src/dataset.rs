@@ -24,7 +24,7 @@ pub const VAL_FRACTION: f64 = 0.1;
 const WORLDS: usize = 8;
 
 fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError> {
-    let scene = if k % 2 == 0 {
+    let scene = if k.is_multiple_of(2) {
         SceneKind::Room
     } else {
         SceneKind::PlantFactory
