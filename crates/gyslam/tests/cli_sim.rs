@@ -1,0 +1,87 @@
+//! The `gyslam sim` command-line contract.
+
+use std::process::{Command, Output};
+
+fn gyslam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gyslam")).args(args).output().expect("gyslam runs")
+}
+
+fn lines(path: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(path).unwrap().lines().filter(|l| !l.starts_with('#')).map(String::from).collect()
+}
+
+#[test]
+fn a_sequence_in_tum_layout() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("seq");
+    let o = out.to_str().unwrap();
+    let r = gyslam(&["sim", "--scene", "plant-factory", "--camera", "wheeled-slow", "--agents", "walking", "--seed", "4", "--frames", "6", "--size", "160x120", "--out", o]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(lines(&out.join("rgb.txt")).len(), 6);
+    assert_eq!(lines(&out.join("depth.txt")).len(), 6);
+    assert_eq!(lines(&out.join("associations.txt")).len(), 6);
+    assert_eq!(lines(&out.join("groundtruth.txt")).len(), 17, "5/30 s at 100 Hz");
+    for sub in ["rgb", "depth", "masks", "labels"] {
+        assert_eq!(std::fs::read_dir(out.join(sub)).unwrap().count(), 6, "{sub}");
+    }
+    let settings = gy_io::Settings::load(out.join("settings.yaml")).unwrap();
+    assert_eq!((settings.camera.width, settings.camera.height), (160, 120));
+    assert!(out.join("scene_static.pcd").is_file() && out.join("instances.txt").is_file());
+    // The same folder opens as a TUM sequence.
+    let seq = gy_io::TumSequence::open(&out, gy_io::SequenceOptions::default()).unwrap();
+    assert_eq!(seq.len(), 6);
+    assert!(seq.load_frame(3).unwrap().depth.data.iter().any(|&d| d > 0));
+}
+
+#[test]
+fn detection_dataset_and_suite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let det = tmp.path().join("det");
+    let r = gyslam(&["sim", "detection-dataset", "--seed", "2", "--images", "20", "--size", "160x120", "--out", det.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let yaml = std::fs::read_to_string(det.join("data.yaml")).unwrap();
+    assert!(yaml.contains("nc: 3") && yaml.contains("names: [person, robot, package]") && yaml.contains("train: images/train"));
+    assert_eq!(std::fs::read_dir(det.join("images/val")).unwrap().count(), 2);
+    assert_eq!(std::fs::read_dir(det.join("labels/train")).unwrap().count(), 18);
+
+    let suite = tmp.path().join("suite");
+    let r = gyslam(&["sim", "suite", "--out", suite.to_str().unwrap(), "--frames", "2"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let mut names: Vec<String> = std::fs::read_dir(&suite).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "sim_fr3_sitting_halfsphere",
+            "sim_fr3_sitting_static",
+            "sim_fr3_walking_halfsphere",
+            "sim_fr3_walking_rpy",
+            "sim_fr3_walking_static",
+            "sim_fr3_walking_xyz",
+            "sim_pf_handheld",
+            "sim_pf_wheeled_fast",
+            "sim_pf_wheeled_slow",
+            "sim_static_xyz"
+        ]
+    );
+}
+
+#[test]
+fn bad_options_exit_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = tmp.path().join("x");
+    let o = o.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["sim", "--size", "10x10", "--frames", "1", "--out", o], "64x48"),
+        (vec!["sim", "--size", "big", "--out", o], "--size must be WIDTHxHEIGHT"),
+        (vec!["sim", "--frames", "0", "--out", o], "frames > 0"),
+        (vec!["sim", "--frames", "1"], "--out DIR is required"),
+        (vec!["sim", "detection-dataset", "--images", "0", "--out", o], "at least 1"),
+    ] {
+        let r = gyslam(&args);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    assert_eq!(gyslam(&["sim", "--camera", "drone", "--out", o]).status.code(), Some(2));
+}
