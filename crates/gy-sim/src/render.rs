@@ -94,7 +94,7 @@ pub fn render(
         for x in 0..w {
             let c = blur(&tmp, y * w + x, w, y > 0, y + 1 < h);
             for (o, v) in out.rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].iter_mut().zip(c) {
-                *o = v.round().clamp(0.0, 255.0) as u8;
+                *o = (v + 0.5).clamp(0.0, 255.0) as u8;
             }
         }
     }

@@ -2,7 +2,7 @@
 //! at 1 m), quantisation to the depth factor, missing depth outside 0.4-6 m, on grazing
 //! surfaces and along object boundaries; colour noise.
 
-use rand::Rng;
+use rand::{Rng, RngCore};
 use rand_chacha::ChaCha8Rng;
 
 pub const DEPTH_FACTOR: f64 = 5000.0;
@@ -13,11 +13,47 @@ pub const SIGMA_AT_1M: f32 = 0.0015;
 /// Below this |cos| between ray and surface normal, a structured-light sensor returns nothing.
 pub const GRAZING_COS: f32 = 0.12;
 
-/// A standard normal sample (Box-Muller).
+/// Standard normal quantiles at 4096 evenly spaced probabilities (Box-Muller pairs would cost
+/// a log, a square root and a cosine per sample: most of the colour-noise time).
+fn normal_table() -> &'static [f32; 4096] {
+    static TABLE: std::sync::OnceLock<Box<[f32; 4096]>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        // Invert the normal CDF by bisection, once per process.
+        let cdf = |x: f64| 0.5 * (1.0 + erf(x / std::f64::consts::SQRT_2));
+        let mut t = Box::new([0f32; 4096]);
+        for (k, v) in t.iter_mut().enumerate() {
+            let p = (k as f64 + 0.5) / 4096.0;
+            let (mut lo, mut hi) = (-8.0f64, 8.0f64);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if cdf(mid) < p {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            *v = (0.5 * (lo + hi)) as f32;
+        }
+        t
+    })
+}
+
+/// The error function (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7).
+fn erf(x: f64) -> f64 {
+    let s = x.signum();
+    let x = x.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let y = 1.0
+        - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592)
+            * t
+            * (-x * x).exp();
+    s * y
+}
+
+/// A standard normal sample (table lookup: 4096 quantiles).
+#[inline]
 pub fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
-    let u1: f32 = rng.gen::<f32>().max(1e-12);
-    let u2: f32 = rng.gen();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
+    normal_table()[(rng.next_u32() >> 20) as usize]
 }
 
 /// Raw 16-bit depth (5000 per metre, 0 = no reading) from exact depth.
@@ -53,8 +89,14 @@ pub fn depth_to_raw(depth: &[f32], cos_view: &[f32], width: usize, height: usize
 
 /// Add Gaussian noise of `sigma` grey levels to every channel.
 pub fn colour_noise(rgb: &mut [u8], sigma: f32, rng: &mut ChaCha8Rng) {
-    for v in rgb.iter_mut() {
-        *v = (*v as f32 + sigma * gaussian(rng)).round().clamp(0.0, 255.0) as u8;
+    let table = normal_table();
+    for chunk in rgb.chunks_mut(2) {
+        // One 32-bit draw gives two 12-bit quantile indices.
+        let r = rng.next_u32();
+        for (k, v) in chunk.iter_mut().enumerate() {
+            let g = table[((r >> (k * 16)) & 0xFFF) as usize];
+            *v = (*v as f32 + sigma * g + 0.5).clamp(0.0, 255.0) as u8;
+        }
     }
 }
 
@@ -62,6 +104,15 @@ pub fn colour_noise(rgb: &mut [u8], sigma: f32, rng: &mut ChaCha8Rng) {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_normal_table_is_standard_normal() {
+        let t = normal_table();
+        let mean = t.iter().map(|&v| v as f64).sum::<f64>() / 4096.0;
+        let var = t.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / 4096.0;
+        assert!(mean.abs() < 1e-6 && (var.sqrt() - 1.0).abs() < 0.01, "{mean} {var}");
+        assert!((t[2048] - 0.0003).abs() < 0.001 && t[0] < -3.0 && t[4095] > 3.0);
+    }
 
     #[test]
     fn depth_noise_grows_with_distance_and_range_is_cut() {

@@ -18,8 +18,9 @@ impl Texture {
     #[inline]
     pub fn sample(&self, u: f32, v: f32) -> [f32; 3] {
         let n = self.size as f32;
-        let x = (u / self.metres * n).rem_euclid(n);
-        let y = (v / self.metres * n).rem_euclid(n);
+        // Wrap with floor rather than `rem_euclid` (fmod), which dominated the lookup.
+        let (x, y) = (u / self.metres * n, v / self.metres * n);
+        let (x, y) = (x - (x / n).floor() * n, y - (y / n).floor() * n);
         let (x0, y0) = (x.floor() as usize % self.size, y.floor() as usize % self.size);
         let (x1, y1) = ((x0 + 1) % self.size, (y0 + 1) % self.size);
         let (fx, fy) = (x - x.floor(), y - y.floor());

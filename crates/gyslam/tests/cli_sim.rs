@@ -3,11 +3,19 @@
 use std::process::{Command, Output};
 
 fn gyslam(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gyslam")).args(args).output().expect("gyslam runs")
+    Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(args)
+        .output()
+        .expect("gyslam runs")
 }
 
 fn lines(path: &std::path::Path) -> Vec<String> {
-    std::fs::read_to_string(path).unwrap().lines().filter(|l| !l.starts_with('#')).map(String::from).collect()
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(String::from)
+        .collect()
 }
 
 #[test]
@@ -15,7 +23,23 @@ fn a_sequence_in_tum_layout() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("seq");
     let o = out.to_str().unwrap();
-    let r = gyslam(&["sim", "--scene", "plant-factory", "--camera", "wheeled-slow", "--agents", "walking", "--seed", "4", "--frames", "6", "--size", "160x120", "--out", o]);
+    let r = gyslam(&[
+        "sim",
+        "--scene",
+        "plant-factory",
+        "--camera",
+        "wheeled-slow",
+        "--agents",
+        "walking",
+        "--seed",
+        "4",
+        "--frames",
+        "6",
+        "--size",
+        "160x120",
+        "--out",
+        o,
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(lines(&out.join("rgb.txt")).len(), 6);
     assert_eq!(lines(&out.join("depth.txt")).len(), 6);
@@ -37,17 +61,35 @@ fn a_sequence_in_tum_layout() {
 fn detection_dataset_and_suite() {
     let tmp = tempfile::tempdir().unwrap();
     let det = tmp.path().join("det");
-    let r = gyslam(&["sim", "detection-dataset", "--seed", "2", "--images", "20", "--size", "160x120", "--out", det.to_str().unwrap()]);
+    let r = gyslam(&[
+        "sim",
+        "detection-dataset",
+        "--seed",
+        "2",
+        "--images",
+        "20",
+        "--size",
+        "160x120",
+        "--out",
+        det.to_str().unwrap(),
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let yaml = std::fs::read_to_string(det.join("data.yaml")).unwrap();
-    assert!(yaml.contains("nc: 3") && yaml.contains("names: [person, robot, package]") && yaml.contains("train: images/train"));
+    assert!(
+        yaml.contains("nc: 3")
+            && yaml.contains("names: [person, robot, package]")
+            && yaml.contains("train: images/train")
+    );
     assert_eq!(std::fs::read_dir(det.join("images/val")).unwrap().count(), 2);
     assert_eq!(std::fs::read_dir(det.join("labels/train")).unwrap().count(), 18);
 
     let suite = tmp.path().join("suite");
     let r = gyslam(&["sim", "suite", "--out", suite.to_str().unwrap(), "--frames", "2"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let mut names: Vec<String> = std::fs::read_dir(&suite).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(&suite)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     names.sort();
     assert_eq!(
         names,
@@ -76,7 +118,10 @@ fn bad_options_exit_2() {
         (vec!["sim", "--size", "big", "--out", o], "--size must be WIDTHxHEIGHT"),
         (vec!["sim", "--frames", "0", "--out", o], "frames > 0"),
         (vec!["sim", "--frames", "1"], "--out DIR is required"),
-        (vec!["sim", "detection-dataset", "--images", "0", "--out", o], "at least 1"),
+        (
+            vec!["sim", "detection-dataset", "--images", "0", "--out", o],
+            "at least 1",
+        ),
     ] {
         let r = gyslam(&args);
         let err = String::from_utf8_lossy(&r.stderr);
