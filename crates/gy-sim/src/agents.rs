@@ -34,6 +34,8 @@ pub struct Person {
     pub instance: u16,
     pub look: PersonLook,
     pub behaviour: Behaviour,
+    /// A package carried in both hands: (instance, material).
+    pub carry: Option<(u16, MaterialId)>,
 }
 
 #[derive(Debug, Clone)]
@@ -91,6 +93,7 @@ impl Person {
     fn build(&self, mesh: &mut Mesh, base: Se3, pose: &Pose) {
         let id = self.instance;
         let l = &self.look;
+        let carrying = self.carry.is_some();
         let lean = UnitQuaternion::from_axis_angle(&Vec3::y_axis(), pose.lean);
         let pelvis = base * Se3::from_parts(Translation3::new(0.0, 0.0, pose.pelvis_height), lean);
         mesh.cuboid(
@@ -134,22 +137,36 @@ impl Person {
                 id,
             );
             let sy = if side == 0 { 0.25 } else { -0.25 };
+            // Carrying: both arms reach forward under the package.
+            let (shoulder, elbow_angle) = if carrying {
+                (0.5, 1.0)
+            } else {
+                (pose.shoulders[side], pose.elbows[side])
+            };
             let elbow = limb(
                 mesh,
                 &pelvis,
                 Vec3::new(0.0, sy, 0.56),
-                pose.shoulders[side],
+                shoulder,
                 0.3,
                 0.09,
                 l.shirt,
                 id,
             );
-            let wrist = limb(mesh, &elbow, Vec3::zeros(), pose.elbows[side], 0.27, 0.08, l.skin, id);
+            let wrist = limb(mesh, &elbow, Vec3::zeros(), elbow_angle, 0.27, 0.08, l.skin, id);
             mesh.cuboid(
                 &(wrist * Se3::translation(0.0, 0.0, -0.05)),
                 Vec3::new(0.06, 0.09, 0.1),
                 l.skin,
                 id,
+            );
+        }
+        if let Some((cargo, material)) = self.carry {
+            mesh.cuboid(
+                &(pelvis * Se3::translation(0.34, 0.0, 0.34)),
+                Vec3::new(0.3, 0.4, 0.28),
+                material,
+                cargo,
             );
         }
     }
@@ -299,6 +316,7 @@ mod tests {
                 speed: 1.1,
                 phase: 0.0,
             },
+            carry: None,
         };
         let mut a = Mesh::new();
         p.mesh_at(2.0, &mut a);
@@ -324,6 +342,7 @@ mod tests {
                 stand_to: 14.0,
                 phase: 0.0,
             },
+            carry: None,
         };
         let mut seated = Mesh::new();
         p.mesh_at(5.0, &mut seated);

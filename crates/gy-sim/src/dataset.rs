@@ -43,6 +43,7 @@ fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError
         fps: 30.0,
         width,
         height,
+        motion_blur: false,
     };
     let mut w = World::new(cfg)?;
     // Robots with and without cargo in every world, so all classes appear everywhere.

@@ -54,6 +54,8 @@ pub struct SimConfig {
     pub fps: f64,
     pub width: u32,
     pub height: u32,
+    /// Average three renderings over half the frame interval (the shutter time).
+    pub motion_blur: bool,
 }
 
 impl Default for SimConfig {
@@ -67,6 +69,7 @@ impl Default for SimConfig {
             fps: 30.0,
             width: 640,
             height: 480,
+            motion_blur: false,
         }
     }
 }
@@ -199,6 +202,7 @@ impl World {
                 instance,
                 look,
                 behaviour,
+                carry: None,
             }
         };
         let duration = config.frames as f64 / config.fps;
@@ -268,7 +272,8 @@ impl World {
                         phase: ph_a,
                     },
                 ));
-                people.push(person(
+                // The second person carries a package.
+                let mut carrier = person(
                     &mut scene,
                     &mut rng,
                     Behaviour::Walk {
@@ -276,7 +281,10 @@ impl World {
                         speed: 0.9,
                         phase: ph_b,
                     },
-                ));
+                );
+                let card = scene.materials.get(TextureKind::Cardboard, 0, seed);
+                carrier.carry = Some((scene.new_instance(CLASS_PACKAGE, true), card));
+                people.push(carrier);
                 let body = scene.materials.get(TextureKind::RobotBody, 0, seed);
                 let dark = scene.materials.get(TextureKind::Cloth([25, 25, 28]), 1, seed);
                 let card = scene.materials.get(TextureKind::Cardboard, 0, seed);
@@ -350,22 +358,35 @@ impl World {
         let t = self.frame_time(i);
         let exposure = 1.0 + 0.06 * (2.0 * std::f64::consts::PI * t / 7.0 + self.config.seed as f64).sin() as f32;
         let noise_seed = self.config.seed.wrapping_mul(1_000_003) ^ (i as u64).wrapping_mul(0x9E37_79B9);
-        self.render_at(t, &self.motion.pose(t), exposure, noise_seed)
+        let pose = self.motion.pose(t);
+        let mut r = self.render_clean(t, &pose, exposure);
+        if self.config.motion_blur {
+            // A shutter open for half the frame interval, centred on the frame time (where
+            // the ground truth is): colour from three instants, depth from the centre.
+            let half = 0.25 / self.config.fps;
+            let a = self.render_clean(t - half, &self.motion.pose(t - half), exposure);
+            let b = self.render_clean(t + half, &self.motion.pose(t + half), exposure);
+            for ((c, &x), &y) in r.rgb.iter_mut().zip(&a.rgb).zip(&b.rgb) {
+                *c = ((x as u16 + 2 * *c as u16 + y as u16 + 2) / 4) as u8;
+            }
+        }
+        Self::with_sensor_noise(r, noise_seed)
     }
 
-    /// Render the world at time `t` from camera pose `pose`, with an exposure gain and the seed
-    /// of the sensor noise.
-    pub fn render_at(&self, t: f64, pose: &gy_geom::Se3, exposure: f32, noise_seed: u64) -> FrameData {
+    fn render_clean(&self, t: f64, pose: &gy_geom::Se3, exposure: f32) -> crate::render::Rendered {
         let mut tris = self.scene.mesh.triangles.clone();
         tris.extend(self.dynamic_mesh(t).triangles);
-        let r = render(
+        render(
             &tris,
             &self.scene.materials,
             &self.scene.lights,
             pose,
             &self.camera,
             exposure,
-        );
+        )
+    }
+
+    fn with_sensor_noise(r: crate::render::Rendered, noise_seed: u64) -> FrameData {
         let mut rng = ChaCha8Rng::seed_from_u64(noise_seed);
         let depth = depth_to_raw(&r.depth, &r.cos_view, r.width, r.height, &mut rng);
         let mut rgb = r.rgb;
@@ -377,6 +398,12 @@ impl World {
             depth,
             instance: r.instance,
         }
+    }
+
+    /// Render the world at time `t` from camera pose `pose`, with an exposure gain and the seed
+    /// of the sensor noise.
+    pub fn render_at(&self, t: f64, pose: &gy_geom::Se3, exposure: f32, noise_seed: u64) -> FrameData {
+        Self::with_sensor_noise(self.render_clean(t, pose, exposure), noise_seed)
     }
 
     /// YOLO labels of the visible instances of `mask`: `(class, cx, cy, w, h)`, normalised,

@@ -18,6 +18,7 @@ fn config(scene: SceneKind, camera: CameraKind, agents: AgentsKind, seed: u64) -
         fps: 30.0,
         width: 320,
         height: 240,
+        motion_blur: false,
     }
 }
 

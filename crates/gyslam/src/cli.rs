@@ -96,6 +96,9 @@ pub struct SimSequenceArgs {
     /// Output folder (TUM RGB-D layout).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Motion blur: colour averaged over a shutter of half the frame interval.
+    #[arg(long)]
+    pub motion_blur: bool,
 }
 
 #[derive(Debug, Subcommand)]

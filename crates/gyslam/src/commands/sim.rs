@@ -64,6 +64,7 @@ fn config(a: &SimSequenceArgs) -> Result<SimConfig> {
         fps: a.fps,
         width,
         height,
+        motion_blur: a.motion_blur,
     })
 }
 
@@ -144,6 +145,7 @@ fn suite(out: &Path, frames: usize, seed: u64) -> Result<()> {
             fps: 30.0,
             width: 640,
             height: 480,
+            motion_blur: false,
         };
         generate(&cfg, &out.join(name), name)?;
     }
