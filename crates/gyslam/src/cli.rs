@@ -30,6 +30,11 @@ pub enum Command {
     },
     /// Synthetic dynamic RGB-D sequences with exact ground truth (TUM layout).
     Sim(SimArgs),
+    /// The GY detector and its YOLOv5-family relatives.
+    Detect {
+        #[command(subcommand)]
+        command: DetectCommand,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -125,6 +130,23 @@ pub enum SimCommand {
         size: String,
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DetectCommand {
+    /// Parameters and GFLOPs as yolov5's model_info reports them.
+    Info {
+        /// A shipped model (yolov5s, ghost, ghost-coord, ghost-carafe, ghost-coord-carafe,
+        /// ghost-se, ghost-coord-se, gy) or a YOLOv5 model YAML file.
+        #[arg(long, value_name = "NAME|FILE.yaml")]
+        model: String,
+        /// Number of classes (overrides the YAML's nc).
+        #[arg(long)]
+        nc: Option<usize>,
+        /// Print {"params", "params_fused", "gflops", "weight_mb", ...} as JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 

@@ -15,6 +15,7 @@ fn main() {
         cli::Command::Orb { command } => commands::orb::run(command),
         cli::Command::Bench { command } => commands::bench::run(command),
         cli::Command::Sim(args) => commands::sim::run(args),
+        cli::Command::Detect { command } => commands::detect::run(command),
     };
     if let Err(err) = result {
         eprintln!("error: {}", one_line(&err));

@@ -1,0 +1,57 @@
+//! The `gyslam detect info` command-line contract.
+
+use serde_json::Value;
+use std::process::Command;
+
+fn info(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(["detect", "info"])
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn table_4_through_the_cli() {
+    // (model, fused params = the paper's, GFLOPs to three decimals = the paper's)
+    for (model, fused, gflops) in [
+        ("yolov5s", 7_018_216, 15.774),
+        ("ghost", 3_681_120, 8.046),
+        ("ghost-coord", 3_759_008, 8.144),
+        ("ghost-carafe", 3_821_224, 8.315),
+        ("ghost-coord-carafe", 3_899_112, 8.414),
+        ("ghost-se", 3_713_888, 8.073),
+        ("ghost-coord-se", 3_791_776, 8.171),
+        ("gy", 3_931_880, 8.441),
+    ] {
+        let out = info(&["--model", model, "--json"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let j: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(j["params_fused"], fused, "{model}");
+        assert_eq!(
+            format!("{:.3}", j["gflops"].as_f64().unwrap()),
+            format!("{gflops:.3}"),
+            "{model}"
+        );
+        assert!(j["params"].as_u64().unwrap() > fused);
+        assert!(j["weight_mb"].as_f64().unwrap() > 7.0);
+    }
+}
+
+#[test]
+fn nc_override_and_yaml_files() {
+    let j: Value = serde_json::from_slice(&info(&["--model", "yolov5s", "--nc", "80", "--json"]).stdout).unwrap();
+    // yolov5s with COCO's 80 classes: 7,235,389 parameters (yolov5's own model summary).
+    assert_eq!(j["params"], 7_235_389);
+    let tmp = tempfile::tempdir().unwrap();
+    let yaml = tmp.path().join("m.yaml");
+    std::fs::write(&yaml, gy_detect::SHIPPED_MODELS[7].1).unwrap();
+    let j: Value = serde_json::from_slice(&info(&["--model", yaml.to_str().unwrap(), "--json"]).stdout).unwrap();
+    assert_eq!(j["params_fused"], 3_931_880);
+    std::fs::write(&yaml, "nc: 3\nanchors: [[1, 2]]\n").unwrap();
+    let out = info(&["--model", yaml.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("m.yaml: missing or malformed `backbone`"));
+    assert_eq!(info(&["--model", "nope"]).status.code(), Some(2));
+    assert_eq!(info(&["--model", "gy", "--nc", "0"]).status.code(), Some(2));
+}
