@@ -10,6 +10,7 @@
 pub mod arch;
 pub mod complexity;
 pub mod config;
+pub mod nn;
 
 pub use arch::{Architecture, LayerSpec, ModuleSpec};
 pub use complexity::{complexity, Complexity};

@@ -1,0 +1,341 @@
+//! Kernels: convolution (folded BatchNorm, bias, SiLU) by im2col + GEMM or directly for
+//! depthwise filters, max-pooling, nearest up-sampling, SiLU.
+
+use super::tensor::Tensor;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    None,
+    Silu,
+}
+
+#[inline]
+pub fn silu(x: f32) -> f32 {
+    x / (1.0 + (-x).exp())
+}
+
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// A convolution with its bias (BatchNorm folded in where there was one) and activation.
+#[derive(Debug, Clone)]
+pub struct Conv {
+    pub c1: usize,
+    pub c2: usize,
+    pub k: usize,
+    pub s: usize,
+    pub p: usize,
+    pub g: usize,
+    /// `c2 x (c1 / g) x k x k`.
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
+    pub act: Act,
+}
+
+/// `c[m x n] = a[m x k] . b[k x n]` (row-major, contiguous).
+fn gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    // SAFETY: the slices hold the m x k, k x n and m x n row-major matrices (asserted above).
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            k as isize,
+            1,
+            b.as_ptr(),
+            n as isize,
+            1,
+            0.0,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+impl Conv {
+    /// Fold `bn = (gamma, beta, mean, var)` into a bias-free convolution's weights.
+    #[allow(clippy::too_many_arguments)]
+    pub fn folded(
+        c1: usize,
+        c2: usize,
+        k: usize,
+        s: usize,
+        p: usize,
+        g: usize,
+        weight: &[f32],
+        bn: [&[f32]; 4],
+        eps: f32,
+        act: Act,
+    ) -> Conv {
+        let [gamma, beta, mean, var] = bn;
+        let per = (c1 / g) * k * k;
+        let mut w = weight.to_vec();
+        let mut bias = vec![0.0f32; c2];
+        for o in 0..c2 {
+            let scale = gamma[o] / (var[o] + eps).sqrt();
+            for v in &mut w[o * per..(o + 1) * per] {
+                *v *= scale;
+            }
+            bias[o] = beta[o] - mean[o] * scale;
+        }
+        Conv {
+            c1,
+            c2,
+            k,
+            s,
+            p,
+            g,
+            weight: w,
+            bias,
+            act,
+        }
+    }
+
+    pub fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
+        (
+            (h + 2 * self.p - self.k) / self.s + 1,
+            (w + 2 * self.p - self.k) / self.s + 1,
+        )
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        assert_eq!(x.c, self.c1, "convolution input channels");
+        let (ho, wo) = self.out_size(x.h, x.w);
+        let mut out = Tensor::zeros(self.c2, ho, wo);
+        if self.g == 1 {
+            if self.k == 1 && self.s == 1 && self.p == 0 {
+                gemm(self.c2, self.c1, ho * wo, &self.weight, &x.data, &mut out.data);
+            } else {
+                let cols = im2col(x, self.k, self.s, self.p, ho, wo, 0, self.c1);
+                gemm(
+                    self.c2,
+                    self.c1 * self.k * self.k,
+                    ho * wo,
+                    &self.weight,
+                    &cols,
+                    &mut out.data,
+                );
+            }
+        } else if self.g == self.c1 && self.c1 == self.c2 {
+            depthwise(x, &self.weight, self.k, self.s, self.p, &mut out);
+        } else {
+            let (cin, cout) = (self.c1 / self.g, self.c2 / self.g);
+            let per = cin * self.k * self.k;
+            for grp in 0..self.g {
+                let cols = im2col(x, self.k, self.s, self.p, ho, wo, grp * cin, cin);
+                gemm(
+                    cout,
+                    per,
+                    ho * wo,
+                    &self.weight[grp * cout * per..(grp + 1) * cout * per],
+                    &cols,
+                    &mut out.data[grp * cout * ho * wo..(grp + 1) * cout * ho * wo],
+                );
+            }
+        }
+        let plane = ho * wo;
+        for (o, chunk) in out.data.chunks_mut(plane).enumerate() {
+            let b = self.bias[o];
+            match self.act {
+                Act::Silu => chunk.iter_mut().for_each(|v| *v = silu(*v + b)),
+                Act::None => chunk.iter_mut().for_each(|v| *v += b),
+            }
+        }
+        out
+    }
+}
+
+/// Columns of the `cin` channels from `c0`: row `(c, ky, kx)`, column `(oy, ox)`.
+#[allow(clippy::too_many_arguments)]
+fn im2col(x: &Tensor, k: usize, s: usize, p: usize, ho: usize, wo: usize, c0: usize, cin: usize) -> Vec<f32> {
+    let mut cols = vec![0.0f32; cin * k * k * ho * wo];
+    for c in 0..cin {
+        let src = x.plane(c0 + c);
+        for ky in 0..k {
+            for kx in 0..k {
+                let row = &mut cols[((c * k + ky) * k + kx) * ho * wo..][..ho * wo];
+                for oy in 0..ho {
+                    let iy = (oy * s + ky) as isize - p as isize;
+                    if iy < 0 || iy >= x.h as isize {
+                        continue;
+                    }
+                    let srow = &src[iy as usize * x.w..(iy as usize + 1) * x.w];
+                    let drow = &mut row[oy * wo..(oy + 1) * wo];
+                    for (ox, d) in drow.iter_mut().enumerate() {
+                        let ix = (ox * s + kx) as isize - p as isize;
+                        if ix >= 0 && ix < x.w as isize {
+                            *d = srow[ix as usize];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    cols
+}
+
+/// One filter per channel.
+fn depthwise(x: &Tensor, weight: &[f32], k: usize, s: usize, p: usize, out: &mut Tensor) {
+    let (ho, wo) = (out.h, out.w);
+    for c in 0..x.c {
+        let src = x.plane(c);
+        let wk = &weight[c * k * k..(c + 1) * k * k];
+        let dst = &mut out.data[c * ho * wo..(c + 1) * ho * wo];
+        for oy in 0..ho {
+            for ox in 0..wo {
+                let mut acc = 0.0f32;
+                for ky in 0..k {
+                    let iy = (oy * s + ky) as isize - p as isize;
+                    if iy < 0 || iy >= x.h as isize {
+                        continue;
+                    }
+                    let srow = &src[iy as usize * x.w..];
+                    for kx in 0..k {
+                        let ix = (ox * s + kx) as isize - p as isize;
+                        if ix >= 0 && ix < x.w as isize {
+                            acc += srow[ix as usize] * wk[ky * k + kx];
+                        }
+                    }
+                }
+                dst[oy * wo + ox] = acc;
+            }
+        }
+    }
+}
+
+/// Max-pooling with a `k x k` window, stride 1, padding `k / 2` (SPPF's).
+pub fn maxpool_same(x: &Tensor, k: usize) -> Tensor {
+    let r = (k / 2) as isize;
+    let mut out = Tensor::zeros(x.c, x.h, x.w);
+    for c in 0..x.c {
+        let src = x.plane(c);
+        for y in 0..x.h as isize {
+            for xx in 0..x.w as isize {
+                let mut m = f32::NEG_INFINITY;
+                for dy in -r..=r {
+                    let yy = y + dy;
+                    if yy < 0 || yy >= x.h as isize {
+                        continue;
+                    }
+                    for dx in -r..=r {
+                        let xs = xx + dx;
+                        if xs >= 0 && xs < x.w as isize {
+                            m = m.max(src[yy as usize * x.w + xs as usize]);
+                        }
+                    }
+                }
+                out.data[c * x.h * x.w + y as usize * x.w + xx as usize] = m;
+            }
+        }
+    }
+    out
+}
+
+/// Nearest-neighbour up-sampling by an integer factor.
+pub fn upsample_nearest(x: &Tensor, scale: usize) -> Tensor {
+    let (h, w) = (x.h * scale, x.w * scale);
+    let mut out = Tensor::zeros(x.c, h, w);
+    for c in 0..x.c {
+        let src = x.plane(c);
+        for y in 0..h {
+            for xx in 0..w {
+                out.data[(c * h + y) * w + xx] = src[(y / scale) * x.w + xx / scale];
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(x: &Tensor, c: &Conv) -> Tensor {
+        let (ho, wo) = c.out_size(x.h, x.w);
+        let mut out = Tensor::zeros(c.c2, ho, wo);
+        let (cin, cout) = (c.c1 / c.g, c.c2 / c.g);
+        for o in 0..c.c2 {
+            let grp = o / cout;
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let mut acc = c.bias[o];
+                    for ci in 0..cin {
+                        for ky in 0..c.k {
+                            for kx in 0..c.k {
+                                let (iy, ix) = (
+                                    (oy * c.s + ky) as isize - c.p as isize,
+                                    (ox * c.s + kx) as isize - c.p as isize,
+                                );
+                                if iy >= 0 && ix >= 0 && (iy as usize) < x.h && (ix as usize) < x.w {
+                                    acc += x.data[((grp * cin + ci) * x.h + iy as usize) * x.w + ix as usize]
+                                        * c.weight[((o * cin + ci) * c.k + ky) * c.k + kx];
+                                }
+                            }
+                        }
+                    }
+                    out.data[(o * ho + oy) * wo + ox] = if c.act == Act::Silu { silu(acc) } else { acc };
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_convolution_path_equals_the_definition() {
+        let mut state = 9u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+        };
+        for &(c1, c2, k, s, p, g) in &[
+            (8, 16, 1, 1, 0, 1),
+            (8, 16, 3, 2, 1, 1),
+            (6, 6, 5, 1, 2, 6),
+            (6, 6, 3, 2, 1, 6),
+            (8, 4, 3, 1, 1, 2),
+            (3, 8, 6, 2, 2, 1),
+        ] {
+            let x = Tensor::from_vec(c1, 11, 13, (0..c1 * 11 * 13).map(|_| rnd()).collect());
+            let conv = Conv {
+                c1,
+                c2,
+                k,
+                s,
+                p,
+                g,
+                weight: (0..c2 * (c1 / g) * k * k).map(|_| rnd()).collect(),
+                bias: (0..c2).map(|_| rnd()).collect(),
+                act: Act::Silu,
+            };
+            let (a, b) = (conv.forward(&x), naive(&x, &conv));
+            assert_eq!((a.c, a.h, a.w), (b.c, b.h, b.w));
+            let err = a
+                .data
+                .iter()
+                .zip(&b.data)
+                .map(|(u, v)| (u - v).abs())
+                .fold(0.0f32, f32::max);
+            assert!(err < 1e-5, "{c1}->{c2} k{k} s{s} g{g}: {err}");
+        }
+    }
+
+    #[test]
+    fn pooling_and_upsampling() {
+        let x = Tensor::from_vec(1, 3, 3, (0..9).map(|v| v as f32).collect());
+        assert_eq!(maxpool_same(&x, 5).data, vec![8.0; 9]);
+        assert_eq!(
+            maxpool_same(&x, 3).data,
+            vec![4.0, 5.0, 5.0, 7.0, 8.0, 8.0, 7.0, 8.0, 8.0]
+        );
+        let u = upsample_nearest(&Tensor::from_vec(1, 1, 2, vec![1.0, 2.0]), 2);
+        assert_eq!(u.data, vec![1.0, 1.0, 2.0, 2.0, 1.0, 1.0, 2.0, 2.0]);
+    }
+}

@@ -1,0 +1,140 @@
+//! Weights in safetensors files with PyTorch state-dict names (`model.N.conv.weight`,
+//! `model.N.bn.running_var`, ..., `model.N.anchors`), as a plain `state_dict` saved by
+//! `safetensors.torch.save_file` holds them. f32, f16 and bf16 tensors are read.
+
+use safetensors::{Dtype, SafeTensors};
+use std::collections::BTreeMap;
+use std::path::Path;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum WeightsError {
+    #[error("{}: {message}", path.display())]
+    File { path: std::path::PathBuf, message: String },
+    #[error("weights do not fit the model: {0}")]
+    Mismatch(String),
+}
+
+/// Named tensors (shape, values as f32).
+#[derive(Debug, Clone, Default)]
+pub struct Weights {
+    pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+}
+
+fn f16_to_f32(bits: u16) -> f32 {
+    let sign = ((bits >> 15) as u32) << 31;
+    let exp = ((bits >> 10) & 0x1f) as u32;
+    let frac = (bits & 0x3ff) as u32;
+    let v = match exp {
+        0 if frac == 0 => sign,
+        0 => {
+            // Subnormal: normalise.
+            let mut e = 127 - 15 + 1;
+            let mut f = frac;
+            while f & 0x400 == 0 {
+                f <<= 1;
+                e -= 1;
+            }
+            sign | ((e as u32) << 23) | ((f & 0x3ff) << 13)
+        }
+        0x1f => sign | 0x7f80_0000 | (frac << 13),
+        _ => sign | ((exp + 127 - 15) << 23) | (frac << 13),
+    };
+    f32::from_bits(v)
+}
+
+impl Weights {
+    pub fn load(path: &Path) -> Result<Weights, WeightsError> {
+        let file_err = |message: String| WeightsError::File {
+            path: path.to_path_buf(),
+            message,
+        };
+        let bytes = std::fs::read(path).map_err(|e| file_err(e.to_string()))?;
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| file_err(format!("not a safetensors file: {e}")))?;
+        let mut tensors = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            let data = view.data();
+            let values: Vec<f32> = match view.dtype() {
+                Dtype::F32 => data
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect(),
+                Dtype::F16 => data
+                    .chunks_exact(2)
+                    .map(|b| f16_to_f32(u16::from_le_bytes([b[0], b[1]])))
+                    .collect(),
+                Dtype::BF16 => data
+                    .chunks_exact(2)
+                    .map(|b| f32::from_bits((u16::from_le_bytes([b[0], b[1]]) as u32) << 16))
+                    .collect(),
+                Dtype::F64 => data
+                    .chunks_exact(8)
+                    .map(|b| f64::from_le_bytes(b.try_into().unwrap()) as f32)
+                    .collect(),
+                other => return Err(file_err(format!("tensor `{name}` has unsupported dtype {other:?}"))),
+            };
+            tensors.insert(name, (view.shape().to_vec(), values));
+        }
+        Ok(Weights { tensors })
+    }
+
+    /// Write f32 tensors (e.g. head outputs) to a safetensors file.
+    pub fn save(path: &Path, tensors: &[(&str, Vec<usize>, &[f32])]) -> Result<(), WeightsError> {
+        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+            .iter()
+            .map(|(n, s, v)| {
+                (
+                    n.to_string(),
+                    s.clone(),
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                )
+            })
+            .collect();
+        let views: Vec<(String, safetensors::tensor::TensorView)> = bytes
+            .iter()
+            .map(|(n, s, b)| {
+                Ok((
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b)
+                        .map_err(|e| WeightsError::Mismatch(e.to_string()))?,
+                ))
+            })
+            .collect::<Result<_, WeightsError>>()?;
+        safetensors::serialize_to_file(views, None, path).map_err(|e| WeightsError::File {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    /// The tensor `name` with exactly `shape`.
+    pub fn get(&self, name: &str, shape: &[usize]) -> Result<&[f32], WeightsError> {
+        match self.tensors.get(name) {
+            None => Err(WeightsError::Mismatch(format!(
+                "missing `{name}` (expected shape {shape:?})"
+            ))),
+            Some((s, _)) if s != shape => Err(WeightsError::Mismatch(format!(
+                "`{name}` has shape {s:?}, the model needs {shape:?}"
+            ))),
+            Some((_, v)) => Ok(v),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn half_precision_converts_exactly() {
+        for (bits, v) in [
+            (0x3C00u16, 1.0f32),
+            (0xC000, -2.0),
+            (0x3555, 0.333_251_95),
+            (0x0001, 5.960_464_5e-8),
+            (0x7BFF, 65504.0),
+            (0x0000, 0.0),
+        ] {
+            assert_eq!(f16_to_f32(bits), v, "{bits:#x}");
+        }
+    }
+}
