@@ -10,11 +10,13 @@
 pub mod arch;
 pub mod complexity;
 pub mod config;
+pub mod detector;
 pub mod nn;
 
 pub use arch::{Architecture, LayerSpec, ModuleSpec};
 pub use complexity::{complexity, Complexity};
 pub use config::{ModelConfig, SHIPPED_MODELS};
+pub use detector::{DetectOptions, Detection, Detector, YoloDetector};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DetectError {

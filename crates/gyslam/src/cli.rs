@@ -30,11 +30,8 @@ pub enum Command {
     },
     /// Synthetic dynamic RGB-D sequences with exact ground truth (TUM layout).
     Sim(SimArgs),
-    /// The GY detector and its YOLOv5-family relatives.
-    Detect {
-        #[command(subcommand)]
-        command: DetectCommand,
-    },
+    /// The GY detector and its YOLOv5-family relatives: detect objects in images.
+    Detect(DetectArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -133,8 +130,65 @@ pub enum SimCommand {
     },
 }
 
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct DetectArgs {
+    #[command(subcommand)]
+    pub command: Option<DetectCommand>,
+    #[command(flatten)]
+    pub run: DetectRunArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct DetectRunArgs {
+    /// A shipped model name or a YOLOv5 model YAML file.
+    #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
+    pub model: String,
+    /// Number of classes (overrides the YAML's nc).
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Weights (safetensors with PyTorch state-dict names).
+    #[arg(long, value_name = "W.safetensors")]
+    pub weights: Option<PathBuf>,
+    /// An image or a folder of images.
+    #[arg(long, value_name = "IMG|DIR")]
+    pub source: Option<PathBuf>,
+    /// Inference size (longest side, a multiple of 32).
+    #[arg(long, default_value_t = 640)]
+    pub imgsz: usize,
+    /// Confidence threshold.
+    #[arg(long, default_value_t = 0.25)]
+    pub conf: f32,
+    /// IoU threshold of the non-maximum suppression.
+    #[arg(long, default_value_t = 0.45)]
+    pub iou: f32,
+    /// Keep at most this many detections per image.
+    #[arg(long, default_value_t = 300)]
+    pub max_det: usize,
+    /// Folder for annotated images.
+    #[arg(long, value_name = "DIR")]
+    pub save: Option<PathBuf>,
+    /// Print the detections as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
 #[derive(Debug, Subcommand)]
 pub enum DetectCommand {
+    /// Raw head outputs (p3, p4, p5) of the tensor `images` of a safetensors file, in the layout
+    /// of yolov5's Detect in training mode: a debugging aid for comparing with PyTorch.
+    Raw {
+        #[arg(long, value_name = "NAME|FILE.yaml")]
+        model: String,
+        #[arg(long)]
+        nc: Option<usize>,
+        #[arg(long, value_name = "W.safetensors")]
+        weights: PathBuf,
+        #[arg(long, value_name = "IN.safetensors")]
+        input: PathBuf,
+        #[arg(long, value_name = "OUT.safetensors")]
+        out: PathBuf,
+    },
     /// Parameters and GFLOPs as yolov5's model_info reports them.
     Info {
         /// A shipped model (yolov5s, ghost, ghost-coord, ghost-carafe, ghost-coord-carafe,

@@ -15,7 +15,7 @@ fn main() {
         cli::Command::Orb { command } => commands::orb::run(command),
         cli::Command::Bench { command } => commands::bench::run(command),
         cli::Command::Sim(args) => commands::sim::run(args),
-        cli::Command::Detect { command } => commands::detect::run(command),
+        cli::Command::Detect(args) => commands::detect::run(args),
     };
     if let Err(err) = result {
         eprintln!("error: {}", one_line(&err));

@@ -55,3 +55,100 @@ fn nc_override_and_yaml_files() {
     assert_eq!(info(&["--model", "nope"]).status.code(), Some(2));
     assert_eq!(info(&["--model", "gy", "--nc", "0"]).status.code(), Some(2));
 }
+
+#[test]
+fn raw_outputs_and_detection_through_the_cli() {
+    let Some(dir) = gy_testdata::shared!("fixtures/detector") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("raw.safetensors");
+    let d = |f: &str| dir.join(f).to_string_lossy().into_owned();
+    let r = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args([
+            "detect",
+            "raw",
+            "--model",
+            "gy",
+            "--nc",
+            "3",
+            "--weights",
+            &d("gy_nc3.safetensors"),
+            "--input",
+            &d("gy_nc3_io.safetensors"),
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let ours = gy_detect::nn::Weights::load(&out).unwrap();
+    let theirs = gy_detect::nn::Weights::load(&dir.join("gy_nc3_io.safetensors")).unwrap();
+    for k in ["p3", "p4", "p5"] {
+        let ((sa, a), (sb, b)) = (&ours.tensors[k], &theirs.tensors[k]);
+        assert_eq!(sa, sb);
+        let max_ref = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let err = a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(err <= 1e-3 * max_ref, "{k}: {err}");
+    }
+    // Wrong weights for the model: the first mismatches are listed, exit 2.
+    let r = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args([
+            "detect",
+            "raw",
+            "--model",
+            "gy",
+            "--weights",
+            &d("yolov5s_nc3.safetensors"),
+            "--input",
+            &d("gy_nc3_io.safetensors"),
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("do not fit") && err.contains("model.1."), "{err}");
+    // Detection on an image, with an annotated copy and JSON.
+    let save = tmp.path().join("annotated");
+    let img = gy_testdata::shared!("images/bus.jpg").unwrap();
+    let r = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args([
+            "detect",
+            "--model",
+            "gy",
+            "--weights",
+            &d("gy_nc3.safetensors"),
+            "--imgsz",
+            "320",
+            "--json",
+            "--source",
+        ])
+        .arg(&img)
+        .arg("--save")
+        .arg(&save)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let j: Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(j[0]["width"], 810);
+    assert!(j[0]["detections"].is_array());
+    assert!(save.join("bus.png").is_file());
+    let bad = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args([
+            "detect",
+            "--model",
+            "gy",
+            "--weights",
+            &d("gy_nc3.safetensors"),
+            "--imgsz",
+            "100",
+            "--source",
+        ])
+        .arg(&img)
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("multiple of 32"));
+}

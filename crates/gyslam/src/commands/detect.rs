@@ -1,15 +1,73 @@
 //! `gyslam detect info`.
 
-use crate::cli::DetectCommand;
+use crate::cli::{DetectArgs, DetectCommand};
 use crate::exit::BadInput;
 use anyhow::Result;
 use gy_detect::{complexity, Architecture, ModelConfig};
 use serde::Serialize;
 
-pub fn run(command: DetectCommand) -> Result<()> {
-    match command {
-        DetectCommand::Info { model, nc, json } => info(&model, nc, json),
+pub fn run(args: DetectArgs) -> Result<()> {
+    match args.command {
+        Some(DetectCommand::Info { model, nc, json }) => info(&model, nc, json),
+        Some(DetectCommand::Raw {
+            model,
+            nc,
+            weights,
+            input,
+            out,
+        }) => raw(&model, nc, &weights, &input, &out),
+        None => crate::commands::detect_run::run(args.run),
     }
+}
+
+/// The network of `model` with `weights`.
+pub fn network(model: &str, nc: Option<usize>, weights: &std::path::Path) -> Result<gy_detect::nn::Network> {
+    if nc == Some(0) {
+        return Err(BadInput("--nc must be at least 1".into()).into());
+    }
+    let cfg = ModelConfig::load(model).map_err(|e| BadInput(e.to_string()))?;
+    let arch = Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
+    let w = gy_detect::nn::Weights::load(weights).map_err(|e| BadInput(e.to_string()))?;
+    gy_detect::nn::Network::new(arch, &w).map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
+}
+
+fn raw(
+    model: &str,
+    nc: Option<usize>,
+    weights: &std::path::Path,
+    input: &std::path::Path,
+    out: &std::path::Path,
+) -> Result<()> {
+    let net = network(model, nc, weights)?;
+    let io = gy_detect::nn::Weights::load(input).map_err(|e| BadInput(e.to_string()))?;
+    let (shape, images) = io
+        .tensors
+        .get("images")
+        .ok_or_else(|| BadInput(format!("{}: no tensor `images`", input.display())))?;
+    if shape.len() != 4 || shape[0] != 1 || shape[1] != 3 {
+        return Err(BadInput(format!(
+            "{}: `images` must be [1, 3, H, W], got {shape:?}",
+            input.display()
+        ))
+        .into());
+    }
+    if shape[2] % 32 != 0 || shape[3] % 32 != 0 || shape[2] == 0 || shape[3] == 0 {
+        return Err(BadInput(format!(
+            "{}: image size {}x{} is not a multiple of 32 in each dimension",
+            input.display(),
+            shape[3],
+            shape[2]
+        ))
+        .into());
+    }
+    let maps = net.forward(&gy_detect::nn::Tensor::from_vec(3, shape[2], shape[3], images.clone()));
+    let tensors: Vec<(&str, Vec<usize>, &[f32])> = maps
+        .iter()
+        .zip(["p3", "p4", "p5"])
+        .map(|(m, n)| (n, vec![1, m.na, m.h, m.w, m.no], m.data.as_slice()))
+        .collect();
+    gy_detect::nn::Weights::save(out, &tensors).map_err(|e| anyhow::anyhow!(e))?;
+    Ok(())
 }
 
 #[derive(Serialize)]
