@@ -110,7 +110,7 @@ pub fn run(a: DetectRunArgs) -> Result<()> {
         .source
         .clone()
         .ok_or_else(|| BadInput("--source IMG|DIR is required".into()))?;
-    if a.imgsz == 0 || a.imgsz % 32 != 0 {
+    if a.imgsz == 0 || !a.imgsz.is_multiple_of(32) {
         return Err(BadInput(format!("--imgsz must be a positive multiple of 32, got {}", a.imgsz)).into());
     }
     if !(0.0..=1.0).contains(&a.conf) || !(0.0..=1.0).contains(&a.iou) {
