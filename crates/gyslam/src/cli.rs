@@ -214,6 +214,24 @@ pub enum OrbCommand {
 pub enum BenchCommand {
     /// Time ORB extraction over every image of a folder.
     Orb(BenchOrbArgs),
+    /// Time one forward pass of a detector (random weights) on a WxH input.
+    Detect {
+        #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
+        model: String,
+        #[arg(long)]
+        nc: Option<usize>,
+        /// Input size WIDTHxHEIGHT (multiples of 32).
+        #[arg(long, default_value = "640x640")]
+        imgsz: String,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Timed runs after two warm-up runs.
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Print {"ms_median", "ms_p90"} as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Extractor settings shared by `orb extract` and `bench orb`.

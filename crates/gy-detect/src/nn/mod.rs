@@ -9,4 +9,4 @@ pub mod weights;
 
 pub use net::Network;
 pub use tensor::Tensor;
-pub use weights::{Weights, WeightsError};
+pub use weights::{ParamSource, RandomParams, Weights, WeightsError};

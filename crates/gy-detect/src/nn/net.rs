@@ -3,7 +3,7 @@
 
 use super::ops::{maxpool_same, sigmoid, upsample_nearest, Act, Conv};
 use super::tensor::Tensor;
-use super::weights::{Weights, WeightsError};
+use super::weights::{ParamSource, WeightsError};
 use crate::arch::{Architecture, ModuleSpec};
 
 /// yolov5's BatchNorm epsilon (`initialize_weights`).
@@ -59,7 +59,7 @@ enum Op {
 }
 
 struct Loader<'a> {
-    w: &'a Weights,
+    w: &'a dyn ParamSource,
     eps: f32,
 }
 
@@ -76,8 +76,10 @@ impl Loader<'_> {
         g: usize,
         act: bool,
     ) -> Result<Conv, WeightsError> {
-        let w = self.w.get(&format!("{prefix}.conv.weight"), &[c2, c1 / g, k, k])?;
-        let bn = |n: &str| self.w.get(&format!("{prefix}.bn.{n}"), &[c2]);
+        let w = self.w.tensor(&format!("{prefix}.conv.weight"), &[c2, c1 / g, k, k])?;
+        let bn = |n: &str| self.w.tensor(&format!("{prefix}.bn.{n}"), &[c2]);
+        let (gamma, beta, mean, var) = (bn("weight")?, bn("bias")?, bn("running_mean")?, bn("running_var")?);
+        let act = if act { Act::Silu } else { Act::None };
         Ok(Conv::folded(
             c1,
             c2,
@@ -85,10 +87,10 @@ impl Loader<'_> {
             s,
             p,
             g,
-            w,
-            [bn("weight")?, bn("bias")?, bn("running_mean")?, bn("running_var")?],
+            &w,
+            [&gamma, &beta, &mean, &var],
             self.eps,
-            if act { Act::Silu } else { Act::None },
+            act,
         ))
     }
 
@@ -100,8 +102,8 @@ impl Loader<'_> {
             s: 1,
             p,
             g: 1,
-            weight: self.w.get(&format!("{prefix}.weight"), &[c2, c1, k, k])?.to_vec(),
-            bias: self.w.get(&format!("{prefix}.bias"), &[c2])?.to_vec(),
+            weight: self.w.tensor(&format!("{prefix}.weight"), &[c2, c1, k, k])?,
+            bias: self.w.tensor(&format!("{prefix}.bias"), &[c2])?,
             act: Act::None,
         })
     }
@@ -224,8 +226,8 @@ impl Loader<'_> {
             ModuleSpec::Se { c, reduction } => {
                 let mid = c / reduction;
                 Op::Se {
-                    fc0: self.w.get(&format!("{prefix}.fc.0.weight"), &[mid, *c])?.to_vec(),
-                    fc2: self.w.get(&format!("{prefix}.fc.2.weight"), &[*c, mid])?.to_vec(),
+                    fc0: self.w.tensor(&format!("{prefix}.fc.0.weight"), &[mid, *c])?,
+                    fc2: self.w.tensor(&format!("{prefix}.fc.2.weight"), &[*c, mid])?,
                     c: *c,
                     mid,
                 }
@@ -287,47 +289,61 @@ fn add_coords(x: &Tensor) -> Tensor {
     Tensor::from_vec(x.c + 2, x.h, x.w, data)
 }
 
-/// CARAFE: reassembly kernels predicted from the content (softmax over `k_up^2` taps).
+/// CARAFE: reassembly kernels predicted from the content (softmax over `k_up^2` taps), then
+/// for each channel and tap a weighted, shifted copy of the input accumulated into the output
+/// (channels in parallel).
 fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) -> Tensor {
+    use rayon::prelude::*;
     let kernels = enc.forward(&comp.forward(x));
     let (h2, w2) = (x.h * scale, x.w * scale);
     let taps = k_up * k_up;
     let r = (k_up / 2) as isize;
-    let mut out = Tensor::zeros(x.c, h2, w2);
-    let mut wts = vec![0.0f32; taps];
     let plane = x.h * x.w;
+    // Softmax weights per tap as full-resolution planes; PixelShuffle: tap t at (i, j) is
+    // input channel t * s^2 + (i % s) * s + (j % s) at (i / s, j / s).
+    let mut wts = vec![0.0f32; taps * h2 * w2];
+    let mut v = vec![0.0f32; taps];
     for i in 0..h2 {
         for j in 0..w2 {
-            // PixelShuffle: output tap t at (i, j) is input channel t * s^2 + (i % s) * s + (j % s).
-            let (si, sj) = (i / scale, j / scale);
             let sub = (i % scale) * scale + (j % scale);
+            let at = (i / scale) * x.w + j / scale;
             let mut mx = f32::NEG_INFINITY;
-            for (t, w) in wts.iter_mut().enumerate() {
-                *w = kernels.data[(t * scale * scale + sub) * plane + si * x.w + sj];
-                mx = mx.max(*w);
+            for (t, e) in v.iter_mut().enumerate() {
+                *e = kernels.data[(t * scale * scale + sub) * plane + at];
+                mx = mx.max(*e);
             }
             let mut sum = 0.0f32;
-            for w in wts.iter_mut() {
-                *w = (*w - mx).exp();
-                sum += *w;
+            for e in v.iter_mut() {
+                *e = (*e - mx).exp();
+                sum += *e;
             }
-            for w in wts.iter_mut() {
-                *w /= sum;
-            }
-            for c in 0..x.c {
-                let src = x.plane(c);
-                let mut acc = 0.0f32;
-                for (t, w) in wts.iter().enumerate() {
-                    let (dy, dx) = ((t / k_up) as isize - r, (t % k_up) as isize - r);
-                    let (y, xx) = (si as isize + dy, sj as isize + dx);
-                    if y >= 0 && xx >= 0 && (y as usize) < x.h && (xx as usize) < x.w {
-                        acc += w * src[y as usize * x.w + xx as usize];
-                    }
-                }
-                out.data[(c * h2 + i) * w2 + j] = acc;
+            for (t, e) in v.iter().enumerate() {
+                wts[t * h2 * w2 + i * w2 + j] = e / sum;
             }
         }
     }
+    let mut out = Tensor::zeros(x.c, h2, w2);
+    out.data.par_chunks_mut(h2 * w2).enumerate().for_each(|(c, dst)| {
+        let src = x.plane(c);
+        for t in 0..taps {
+            let (dy, dx) = ((t / k_up) as isize - r, (t % k_up) as isize - r);
+            let wt = &wts[t * h2 * w2..(t + 1) * h2 * w2];
+            for i in 0..h2 {
+                let y = (i / scale) as isize + dy;
+                if y < 0 || y >= x.h as isize {
+                    continue;
+                }
+                let srow = &src[y as usize * x.w..(y as usize + 1) * x.w];
+                let (drow, wrow) = (&mut dst[i * w2..(i + 1) * w2], &wt[i * w2..(i + 1) * w2]);
+                for j in 0..w2 {
+                    let xx = (j / scale) as isize + dx;
+                    if xx >= 0 && xx < x.w as isize {
+                        drow[j] += wrow[j] * srow[xx as usize];
+                    }
+                }
+            }
+        }
+    });
     out
 }
 
@@ -443,7 +459,7 @@ pub struct Network {
 
 impl Network {
     /// Build with weights; BatchNorm is folded into the convolutions here.
-    pub fn new(arch: Architecture, weights: &Weights) -> Result<Network, WeightsError> {
+    pub fn new(arch: Architecture, weights: &dyn ParamSource) -> Result<Network, WeightsError> {
         let loader = Loader {
             w: weights,
             eps: BN_EPS,

@@ -34,27 +34,55 @@ pub struct Conv {
     pub act: Act,
 }
 
-/// `c[m x n] = a[m x k] . b[k x n]` (row-major, contiguous).
+/// `c[m x n] = a[m x k] . b[k x n]` (row-major, contiguous). With several threads in the
+/// current rayon pool, the columns (pixels) are split between them: each packs only its part
+/// of the big `b` (splitting rows instead would pack all of `b` once per thread).
 fn gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    // SAFETY: the slices hold the m x k, k x n and m x n row-major matrices (asserted above).
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            n as isize,
-            1,
-            0.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
+    let threads = rayon::current_num_threads();
+    let parts = if threads > 1 && m * n * k > 1 << 21 && n >= 64 * threads {
+        threads
+    } else {
+        1
+    };
+    let cols = n.div_ceil(parts);
+    let (ap, bp, cp) = (a.as_ptr() as usize, b.as_ptr() as usize, c.as_mut_ptr() as usize);
+    let part = |t: usize| {
+        let c0 = t * cols;
+        let width = cols.min(n.saturating_sub(c0));
+        if width == 0 {
+            return;
+        }
+        // SAFETY: rows x k `a`, k x n `b` and m x n `c` are in bounds (asserted above); each
+        // part writes the disjoint columns [c0, c0 + width) of `c`.
+        unsafe {
+            matrixmultiply::sgemm(
+                m,
+                k,
+                width,
+                1.0,
+                ap as *const f32,
+                k as isize,
+                1,
+                (bp as *const f32).add(c0),
+                n as isize,
+                1,
+                0.0,
+                (cp as *mut f32).add(c0),
+                n as isize,
+                1,
+            );
+        }
+    };
+    if parts == 1 {
+        part(0);
+    } else {
+        rayon::scope(|s| {
+            for t in 1..parts {
+                s.spawn(move |_| part(t));
+            }
+            part(0);
+        });
     }
 }
 
@@ -180,33 +208,48 @@ fn im2col(x: &Tensor, k: usize, s: usize, p: usize, ho: usize, wo: usize, c0: us
     cols
 }
 
-/// One filter per channel.
+/// One filter per channel (channels spread over the rayon pool): for each tap, a
+/// multiply-add of a shifted source row into the output row over the valid range only, so the
+/// inner loop has no bounds tests and vectorises for stride 1.
 fn depthwise(x: &Tensor, weight: &[f32], k: usize, s: usize, p: usize, out: &mut Tensor) {
+    use rayon::prelude::*;
     let (ho, wo) = (out.h, out.w);
-    for c in 0..x.c {
+    let (h, w) = (x.h as isize, x.w as isize);
+    out.data.par_chunks_mut(ho * wo).enumerate().for_each(|(c, dst)| {
         let src = x.plane(c);
         let wk = &weight[c * k * k..(c + 1) * k * k];
-        let dst = &mut out.data[c * ho * wo..(c + 1) * ho * wo];
         for oy in 0..ho {
-            for ox in 0..wo {
-                let mut acc = 0.0f32;
-                for ky in 0..k {
-                    let iy = (oy * s + ky) as isize - p as isize;
-                    if iy < 0 || iy >= x.h as isize {
+            let drow = &mut dst[oy * wo..(oy + 1) * wo];
+            for ky in 0..k {
+                let iy = (oy * s + ky) as isize - p as isize;
+                if iy < 0 || iy >= h {
+                    continue;
+                }
+                let srow = &src[iy as usize * x.w..(iy as usize + 1) * x.w];
+                for kx in 0..k {
+                    let wt = wk[ky * k + kx];
+                    // Valid outputs: 0 <= ox * s + kx - p < w.
+                    let off = kx as isize - p as isize;
+                    let lo = if off < 0 { ((-off) as usize).div_ceil(s) } else { 0 };
+                    let hi = (((w - 1 - off) / s as isize) + 1).clamp(0, wo as isize) as usize;
+                    if lo >= hi {
                         continue;
                     }
-                    let srow = &src[iy as usize * x.w..];
-                    for kx in 0..k {
-                        let ix = (ox * s + kx) as isize - p as isize;
-                        if ix >= 0 && ix < x.w as isize {
-                            acc += srow[ix as usize] * wk[ky * k + kx];
+                    let start = (lo * s) as isize + off;
+                    if s == 1 {
+                        let sr = &srow[start as usize..start as usize + (hi - lo)];
+                        for (d, &v) in drow[lo..hi].iter_mut().zip(sr) {
+                            *d += wt * v;
+                        }
+                    } else {
+                        for (n, d) in drow[lo..hi].iter_mut().enumerate() {
+                            *d += wt * srow[start as usize + n * s];
                         }
                     }
                 }
-                dst[oy * wo + ox] = acc;
             }
         }
-    }
+    });
 }
 
 /// Max-pooling with a `k x k` window, stride 1, padding `k / 2` (SPPF's).

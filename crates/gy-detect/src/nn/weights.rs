@@ -15,6 +15,51 @@ pub enum WeightsError {
     Mismatch(String),
 }
 
+/// Where a network's parameters come from: a weights file, or seeded random values (for
+/// benchmarks and shape checks).
+pub trait ParamSource {
+    /// The values of the tensor `name`, which must have `shape`.
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError>;
+}
+
+impl ParamSource for Weights {
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError> {
+        self.get(name, shape).map(|v| v.to_vec())
+    }
+}
+
+/// PyTorch-like random initialisation from a seed and the tensor's name: weights uniform in
+/// +-1/sqrt(fan_in), BatchNorm at identity (weight 1, bias 0, mean 0, var 1).
+pub struct RandomParams {
+    pub seed: u64,
+}
+
+impl ParamSource for RandomParams {
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError> {
+        let n: usize = shape.iter().product();
+        let fill = |v: f32| Ok(vec![v; n]);
+        if name.ends_with("bn.weight") || name.ends_with("running_var") {
+            return fill(1.0);
+        }
+        if name.ends_with("bn.bias") || name.ends_with("running_mean") {
+            return fill(0.0);
+        }
+        let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
+        let bound = 1.0 / (fan_in as f32).sqrt();
+        let mut state = name.bytes().fold(self.seed ^ 0xCBF2_9CE4_8422_2325, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01B3)
+        });
+        Ok((0..n)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * bound
+            })
+            .collect())
+    }
+}
+
 /// Named tensors (shape, values as f32).
 #[derive(Debug, Clone, Default)]
 pub struct Weights {

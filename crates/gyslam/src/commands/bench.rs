@@ -11,7 +11,84 @@ use std::time::Instant;
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Orb(args) => orb(args),
+        BenchCommand::Detect {
+            model,
+            nc,
+            imgsz,
+            threads,
+            runs,
+            json,
+        } => detect(&model, nc, &imgsz, threads, runs, json),
     }
+}
+
+#[derive(Serialize)]
+struct DetectBench {
+    ms_median: f64,
+    ms_p90: f64,
+    model: String,
+    width: usize,
+    height: usize,
+    threads: usize,
+    runs: usize,
+}
+
+fn detect(model: &str, nc: Option<usize>, imgsz: &str, threads: usize, runs: usize, json: bool) -> Result<()> {
+    let bad = || {
+        BadInput(format!(
+            "--imgsz must be WIDTHxHEIGHT in multiples of 32, got `{imgsz}`"
+        ))
+    };
+    let (w, h) = imgsz.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    if w == 0 || h == 0 || !w.is_multiple_of(32) || !h.is_multiple_of(32) {
+        return Err(bad().into());
+    }
+    if threads == 0 || runs == 0 {
+        return Err(BadInput("--threads and --runs must be at least 1".into()).into());
+    }
+    let cfg = gy_detect::ModelConfig::load(model).map_err(|e| BadInput(e.to_string()))?;
+    let arch = gy_detect::Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
+    let net =
+        gy_detect::nn::Network::new(arch, &gy_detect::nn::RandomParams { seed: 0 }).map_err(|e| anyhow::anyhow!(e))?;
+    let input = gy_detect::nn::Tensor::from_vec(
+        3,
+        h,
+        w,
+        (0..3 * h * w).map(|i| ((i * 7919) % 255) as f32 / 255.0).collect(),
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let mut ms = pool.install(|| {
+        for _ in 0..2 {
+            std::hint::black_box(net.forward(&input));
+        }
+        (0..runs)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(net.forward(&input));
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect::<Vec<f64>>()
+    });
+    ms.sort_by(f64::total_cmp);
+    let r = DetectBench {
+        ms_median: quantile(&ms, 0.5),
+        ms_p90: quantile(&ms, 0.9),
+        model: model.to_string(),
+        width: w,
+        height: h,
+        threads,
+        runs,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "{} at {w}x{h}, {threads} thread(s): median {:.1} ms, p90 {:.1} ms over {runs} runs",
+            r.model, r.ms_median, r.ms_p90
+        );
+    }
+    Ok(())
 }
 
 #[derive(Serialize)]
