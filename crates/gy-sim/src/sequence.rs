@@ -234,8 +234,18 @@ impl World {
                     },
                 ));
             }
-            (AgentsKind::Sitting, true) => {
-                let seats = scene.seats.clone();
+            (AgentsKind::Sitting, _) => {
+                // Room: the desk chairs. Plant factory: workers tending the racks on low stools.
+                let seats: Vec<(Vec3, f64)> = if room {
+                    scene.seats.clone()
+                } else {
+                    [(-2.0, 1.0), (2.5, -1.0)]
+                        .iter()
+                        .map(|&(x, side): &(f64, f64)| {
+                            (Vec3::new(x, side * 0.75, 0.45), side * std::f64::consts::FRAC_PI_2)
+                        })
+                        .collect()
+                };
                 for (k, &(seat, yaw)) in seats.iter().enumerate() {
                     // One of them stands up for a few seconds, as in fr3 sitting_*.
                     let from = if k == 0 {
@@ -243,7 +253,7 @@ impl World {
                     } else {
                         f64::INFINITY
                     };
-                    let ph = rng.gen_range(0.0..10.0);
+                    let phase = rng.gen_range(0.0..10.0);
                     people.push(person(
                         &mut scene,
                         &mut rng,
@@ -252,7 +262,7 @@ impl World {
                             yaw,
                             stand_from: from,
                             stand_to: from + 4.0,
-                            phase: ph,
+                            phase,
                         },
                     ));
                 }
@@ -299,31 +309,6 @@ impl World {
                     phase: rng.gen_range(0.0..10.0),
                     cargo: Some((cargo, card)),
                 });
-            }
-            (AgentsKind::Sitting, false) => {
-                // Workers tending the racks: seated on low stools, moving their arms.
-                for (k, x) in [-2.0f64, 2.5].into_iter().enumerate() {
-                    let side = if k == 0 { 1.0 } else { -1.0 };
-                    let seat = Vec3::new(x, side * 0.75, 0.45);
-                    let yaw = side * std::f64::consts::FRAC_PI_2;
-                    let from = if k == 0 {
-                        rng.gen_range(0.3..0.6) * duration
-                    } else {
-                        f64::INFINITY
-                    };
-                    let ph = rng.gen_range(0.0..10.0);
-                    people.push(person(
-                        &mut scene,
-                        &mut rng,
-                        Behaviour::Sit {
-                            seat,
-                            yaw,
-                            stand_from: from,
-                            stand_to: from + 4.0,
-                            phase: ph,
-                        },
-                    ));
-                }
             }
         }
         Ok(World {
