@@ -234,7 +234,7 @@ fn depthwise(x: &Tensor, weight: &[f32], k: usize, s: usize, p: usize, out: &mut
     use rayon::prelude::*;
     let (ho, wo) = (out.h, out.w);
     let (h, w) = (x.h as isize, x.w as isize);
-    out.data.par_chunks_mut(ho * wo).enumerate().for_each(|(c, dst)| {
+    let per_channel = |(c, dst): (usize, &mut [f32])| {
         let src = x.plane(c);
         let wk = &weight[c * k * k..(c + 1) * k * k];
         for oy in 0..ho {
@@ -268,7 +268,13 @@ fn depthwise(x: &Tensor, weight: &[f32], k: usize, s: usize, p: usize, out: &mut
                 }
             }
         }
-    });
+    };
+    // Threads only pay for themselves on big maps.
+    if x.c * ho * wo * k * k > 1 << 20 && rayon::current_num_threads() > 1 {
+        out.data.par_chunks_mut(ho * wo).enumerate().for_each(per_channel);
+    } else {
+        out.data.chunks_mut(ho * wo).enumerate().for_each(per_channel);
+    }
 }
 
 /// Max-pooling with a `k x k` window, stride 1, padding `k / 2` (SPPF's).

@@ -20,11 +20,20 @@ pub enum WeightsError {
 pub trait ParamSource {
     /// The values of the tensor `name`, which must have `shape`.
     fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError>;
+
+    /// The BatchNorm epsilon the weights were trained with, if they say.
+    fn bn_eps(&self) -> Option<f32> {
+        None
+    }
 }
 
 impl ParamSource for Weights {
     fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError> {
         self.get(name, shape).map(|v| v.to_vec())
+    }
+
+    fn bn_eps(&self) -> Option<f32> {
+        self.metadata.get("bn_eps").and_then(|v| v.parse().ok())
     }
 }
 
@@ -64,6 +73,8 @@ impl ParamSource for RandomParams {
 #[derive(Debug, Clone, Default)]
 pub struct Weights {
     pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    /// The file's `__metadata__` (e.g. `bn_eps`).
+    pub metadata: BTreeMap<String, String>,
 }
 
 fn f16_to_f32(bits: u16) -> f32 {
@@ -96,6 +107,11 @@ impl Weights {
         };
         let bytes = std::fs::read(path).map_err(|e| file_err(e.to_string()))?;
         let st = SafeTensors::deserialize(&bytes).map_err(|e| file_err(format!("not a safetensors file: {e}")))?;
+        let metadata = SafeTensors::read_metadata(&bytes)
+            .ok()
+            .and_then(|(_, m)| m.metadata().clone())
+            .map(|m| m.into_iter().collect())
+            .unwrap_or_default();
         let mut tensors = BTreeMap::new();
         for (name, view) in st.tensors() {
             let data = view.data();
@@ -120,7 +136,7 @@ impl Weights {
             };
             tensors.insert(name, (view.shape().to_vec(), values));
         }
-        Ok(Weights { tensors })
+        Ok(Weights { tensors, metadata })
     }
 
     /// Write f32 tensors (e.g. head outputs) to a safetensors file.
