@@ -141,29 +141,40 @@ impl Weights {
 
     /// Write f32 tensors (e.g. head outputs) to a safetensors file.
     pub fn save(path: &Path, tensors: &[(&str, Vec<usize>, &[f32])]) -> Result<(), WeightsError> {
-        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        let w = Weights {
+            tensors: tensors
+                .iter()
+                .map(|(n, s, v)| (n.to_string(), (s.clone(), v.to_vec())))
+                .collect(),
+            metadata: BTreeMap::new(),
+        };
+        w.save_all(path)
+    }
+
+    /// Write every tensor (f32) and the metadata: the project's own checkpoint format, the same
+    /// PyTorch state-dict names, readable by `safetensors.torch.load_file`.
+    pub fn save_all(&self, path: &Path) -> Result<(), WeightsError> {
+        let bytes: Vec<(&String, &Vec<usize>, Vec<u8>)> = self
+            .tensors
             .iter()
-            .map(|(n, s, v)| {
-                (
-                    n.to_string(),
-                    s.clone(),
-                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-                )
-            })
+            .map(|(n, (s, v))| (n, s, v.iter().flat_map(|x| x.to_le_bytes()).collect()))
             .collect();
-        let views: Vec<(String, safetensors::tensor::TensorView)> = bytes
+        let views = bytes
             .iter()
             .map(|(n, s, b)| {
                 Ok((
-                    n.clone(),
-                    safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b)
+                    (*n).clone(),
+                    safetensors::tensor::TensorView::new(Dtype::F32, (*s).clone(), b)
                         .map_err(|e| WeightsError::Mismatch(e.to_string()))?,
                 ))
             })
-            .collect::<Result<_, WeightsError>>()?;
-        safetensors::serialize_to_file(views, None, path).map_err(|e| WeightsError::File {
-            path: path.to_path_buf(),
-            message: e.to_string(),
+            .collect::<Result<Vec<_>, WeightsError>>()?;
+        let meta: std::collections::HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        safetensors::serialize_to_file(views, (!meta.is_empty()).then_some(meta), path).map_err(|e| {
+            WeightsError::File {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            }
         })
     }
 
@@ -184,6 +195,24 @@ impl Weights {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn checkpoints_round_trip() {
+        let dir = std::env::temp_dir().join(format!("gy-detect-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("w.safetensors");
+        let mut w = Weights::default();
+        w.tensors
+            .insert("model.0.conv.weight".into(), (vec![2, 1, 1, 1], vec![1.5, -2.25]));
+        w.tensors
+            .insert("model.24.anchors".into(), (vec![1, 1, 2], vec![10.0, 13.0]));
+        w.metadata.insert("bn_eps".into(), "0.001".into());
+        w.save_all(&path).unwrap();
+        let back = Weights::load(&path).unwrap();
+        assert_eq!(back.tensors, w.tensors);
+        assert_eq!(back.metadata, w.metadata);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn half_precision_converts_exactly() {
