@@ -314,7 +314,7 @@ fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) -> Ten
             }
             let mut sum = 0.0f32;
             for e in v.iter_mut() {
-                *e = (*e - mx).exp();
+                *e = super::ops::fast_exp(*e - mx);
                 sum += *e;
             }
             for (t, e) in v.iter().enumerate() {

@@ -3,6 +3,25 @@
 
 use super::tensor::Tensor;
 
+/// Run `f` compiled for AVX2 and FMA when the CPU has them (detected at run time), else as
+/// compiled for the baseline: `f`'s loops must be `#[inline(always)]` code so that they are
+/// vectorised for the wider registers inside this copy.
+#[inline(always)]
+fn fast_path<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn wide<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { wide(f) };
+        }
+    }
+    f()
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Act {
     None,
@@ -16,7 +35,11 @@ pub fn fast_exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to the nearest integer
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + MAGIC) - MAGIC;
+    let shifted = x * LOG2E + MAGIC;
+    // The rounded integer sits in the low mantissa bits of `shifted` (no float-to-int
+    // conversion, which Rust saturates with scalar code).
+    let n_int = shifted.to_bits() as i32 - 0x4B40_0000;
+    let n = shifted - MAGIC;
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let mut p = 1.987_569_1e-4f32;
     p = p * r + 1.398_199_9e-3;
@@ -25,10 +48,10 @@ pub fn fast_exp(x: f32) -> f32 {
     p = p * r + 0.166_666_65;
     p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    y * f32::from_bits(((n_int + 127) as u32) << 23)
 }
 
-#[inline]
+#[inline(always)]
 pub fn silu(x: f32) -> f32 {
     x / (1.0 + fast_exp(-x))
 }
@@ -170,7 +193,7 @@ impl Conv {
                 );
             }
         } else if self.g == self.c1 && self.c1 == self.c2 {
-            depthwise(x, &self.weight, self.k, self.s, self.p, &mut out);
+            fast_path(|| depthwise(x, &self.weight, self.k, self.s, self.p, &mut out));
         } else {
             let (cin, cout) = (self.c1 / self.g, self.c2 / self.g);
             let per = cin * self.k * self.k;
@@ -187,13 +210,16 @@ impl Conv {
             }
         }
         let plane = ho * wo;
-        for (o, chunk) in out.data.chunks_mut(plane).enumerate() {
-            let b = self.bias[o];
-            match self.act {
-                Act::Silu => chunk.iter_mut().for_each(|v| *v = silu(*v + b)),
-                Act::None => chunk.iter_mut().for_each(|v| *v += b),
+        let (bias, act) = (&self.bias, self.act);
+        fast_path(|| {
+            for (o, chunk) in out.data.chunks_mut(plane).enumerate() {
+                let b = bias[o];
+                match act {
+                    Act::Silu => chunk.iter_mut().for_each(|v| *v = silu(*v + b)),
+                    Act::None => chunk.iter_mut().for_each(|v| *v += b),
+                }
             }
-        }
+        });
         out
     }
 }
@@ -230,6 +256,7 @@ fn im2col(x: &Tensor, k: usize, s: usize, p: usize, ho: usize, wo: usize, c0: us
 /// One filter per channel (channels spread over the rayon pool): for each tap, a
 /// multiply-add of a shifted source row into the output row over the valid range only, so the
 /// inner loop has no bounds tests and vectorises for stride 1.
+#[inline(always)]
 fn depthwise(x: &Tensor, weight: &[f32], k: usize, s: usize, p: usize, out: &mut Tensor) {
     use rayon::prelude::*;
     let (ho, wo) = (out.h, out.w);
