@@ -288,8 +288,8 @@ fn depthwise(x: &Tensor, weight: &[f32], k: usize, s: usize, p: usize, out: &mut
                             *d += wt * v;
                         }
                     } else {
-                        for (n, d) in drow[lo..hi].iter_mut().enumerate() {
-                            *d += wt * srow[start as usize + n * s];
+                        for (d, &v) in drow[lo..hi].iter_mut().zip(srow[start as usize..].iter().step_by(s)) {
+                            *d += wt * v;
                         }
                     }
                 }
