@@ -6,7 +6,8 @@ use crate::config::{Arg, ModelConfig};
 use crate::DetectError;
 
 /// A module with its constructor arguments resolved.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "type")]
 pub enum ModuleSpec {
     /// yolov5 `Conv`: conv (no bias) + BatchNorm + SiLU (or no activation).
     Conv {
@@ -103,7 +104,7 @@ pub enum ModuleSpec {
     Repeat(Vec<ModuleSpec>),
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct LayerSpec {
     pub index: usize,
     /// Absolute indices of the inputs (yolov5's -1 resolved).
@@ -114,7 +115,7 @@ pub struct LayerSpec {
     pub c_out: usize,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Architecture {
     pub nc: usize,
     pub anchors: Vec<Vec<f64>>,

@@ -201,6 +201,9 @@ pub enum DetectCommand {
         /// Print {"params", "params_fused", "gflops", "weight_mb", ...} as JSON.
         #[arg(long)]
         json: bool,
+        /// With --json, add the resolved layers (inputs, module, channels) under "architecture".
+        #[arg(long)]
+        layers: bool,
     },
 }
 

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 pub fn run(args: DetectArgs) -> Result<()> {
     match args.command {
-        Some(DetectCommand::Info { model, nc, json }) => info(&model, nc, json),
+        Some(DetectCommand::Info { model, nc, json, layers }) => info(&model, nc, json, layers),
         Some(DetectCommand::Raw {
             model,
             nc,
@@ -72,6 +72,8 @@ fn raw(
 
 #[derive(Serialize)]
 struct Info {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    architecture: Option<Architecture>,
     model: String,
     nc: usize,
     layers: usize,
@@ -81,7 +83,7 @@ struct Info {
     weight_mb: f64,
 }
 
-fn info(model: &str, nc: Option<usize>, json: bool) -> Result<()> {
+fn info(model: &str, nc: Option<usize>, json: bool, layers: bool) -> Result<()> {
     if nc == Some(0) {
         return Err(BadInput("--nc must be at least 1".into()).into());
     }
@@ -89,6 +91,7 @@ fn info(model: &str, nc: Option<usize>, json: bool) -> Result<()> {
     let arch = Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
     let c = complexity(&arch);
     let info = Info {
+        architecture: layers.then(|| arch.clone()),
         model: model.to_string(),
         nc: arch.nc,
         layers: arch.layers.len(),
