@@ -494,7 +494,9 @@ impl Network {
         Ok(Network { arch, ops, keep })
     }
 
-    /// Run an image (3 x H x W, RGB in 0..1) to the raw head maps (P3, P4, P5).
+    /// Run an image (3 x H x W, RGB in 0..1) to the raw head maps (P3, P4, P5). H and W must be
+    /// multiples of 32, the largest stride (callers check: letterbox pads to it; other sizes
+    /// make the concatenations' maps disagree and panic).
     pub fn forward(&self, image: &Tensor) -> Vec<HeadMap> {
         let mut saved: Vec<Option<Tensor>> = vec![None; self.ops.len()];
         let mut prev: Option<Tensor> = None;

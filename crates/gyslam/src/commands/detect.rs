@@ -8,7 +8,12 @@ use serde::Serialize;
 
 pub fn run(args: DetectArgs) -> Result<()> {
     match args.command {
-        Some(DetectCommand::Info { model, nc, json, layers }) => info(&model, nc, json, layers),
+        Some(DetectCommand::Info {
+            model,
+            nc,
+            json,
+            layers,
+        }) => info(&model, nc, json, layers),
         Some(DetectCommand::Raw {
             model,
             nc,
