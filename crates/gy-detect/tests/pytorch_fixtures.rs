@@ -44,3 +44,24 @@ fn yolov5s_matches_pytorch() {
 fn gy_matches_pytorch() {
     check("gy", "gy_nc3.safetensors", "gy_nc3_io.safetensors");
 }
+
+#[test]
+fn any_multiple_of_32_runs_with_finite_outputs() {
+    let Some(dir) = gy_testdata::shared!("fixtures/detector") else {
+        return;
+    };
+    let arch = Architecture::from_config(&ModelConfig::load("gy").unwrap(), Some(3)).unwrap();
+    let net = Network::new(arch, &Weights::load(&dir.join("gy_nc3.safetensors")).unwrap()).unwrap();
+    for (h, w) in [(64, 64), (96, 160), (480, 640)] {
+        let input = Tensor::from_vec(
+            3,
+            h,
+            w,
+            (0..3 * h * w).map(|i| ((i * 37) % 251) as f32 / 250.0).collect(),
+        );
+        let maps = net.forward(&input);
+        let sizes: Vec<(usize, usize)> = maps.iter().map(|m| (m.h, m.w)).collect();
+        assert_eq!(sizes, vec![(h / 8, w / 8), (h / 16, w / 16), (h / 32, w / 32)]);
+        assert!(maps.iter().all(|m| m.data.iter().all(|v| v.is_finite())), "{h}x{w}");
+    }
+}
