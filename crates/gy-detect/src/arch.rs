@@ -202,9 +202,27 @@ impl Architecture {
                     c2 as usize
                 }
             };
+            // Modules whose first argument is the output width: c1 from the input, c2 scaled.
+            let conv_like = matches!(
+                row.module.as_str(),
+                "Conv"
+                    | "DWConv"
+                    | "GhostConv"
+                    | "CoordConv"
+                    | "Bottleneck"
+                    | "GhostBottleneck"
+                    | "C3"
+                    | "C3Ghost"
+                    | "SPPF"
+                    | "SE"
+            );
+            let (c1, c2) = if conv_like {
+                (c_in(0), width(int(0, None)?))
+            } else {
+                (0, 0)
+            };
             let (module, c2, repeat_inside) = match row.module.as_str() {
                 "Conv" | "DWConv" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
                     let k = int(1, Some(1))? as usize;
                     let s = int(2, Some(1))? as usize;
                     let p = match row.args.get(3) {
@@ -231,7 +249,6 @@ impl Architecture {
                     )
                 }
                 "GhostConv" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
                     let m = ModuleSpec::GhostConv {
                         c1,
                         c2,
@@ -242,48 +259,38 @@ impl Architecture {
                     };
                     (m, c2, false)
                 }
-                "CoordConv" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
-                    (
-                        ModuleSpec::CoordConv {
-                            c1,
-                            c2,
-                            k: int(1, Some(1))? as usize,
-                            s: int(2, Some(1))? as usize,
-                        },
+                "CoordConv" => (
+                    ModuleSpec::CoordConv {
+                        c1,
                         c2,
-                        false,
-                    )
-                }
-                "Bottleneck" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
-                    (
-                        ModuleSpec::Bottleneck {
-                            c1,
-                            c2,
-                            shortcut: boolean(1, true),
-                            g: int(2, Some(1))? as usize,
-                            e: 0.5,
-                        },
+                        k: int(1, Some(1))? as usize,
+                        s: int(2, Some(1))? as usize,
+                    },
+                    c2,
+                    false,
+                ),
+                "Bottleneck" => (
+                    ModuleSpec::Bottleneck {
+                        c1,
                         c2,
-                        false,
-                    )
-                }
-                "GhostBottleneck" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
-                    (
-                        ModuleSpec::GhostBottleneck {
-                            c1,
-                            c2,
-                            k: int(1, Some(3))? as usize,
-                            s: int(2, Some(1))? as usize,
-                        },
+                        shortcut: boolean(1, true),
+                        g: int(2, Some(1))? as usize,
+                        e: 0.5,
+                    },
+                    c2,
+                    false,
+                ),
+                "GhostBottleneck" => (
+                    ModuleSpec::GhostBottleneck {
+                        c1,
                         c2,
-                        false,
-                    )
-                }
+                        k: int(1, Some(3))? as usize,
+                        s: int(2, Some(1))? as usize,
+                    },
+                    c2,
+                    false,
+                ),
                 "C3" | "C3Ghost" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
                     let shortcut = boolean(1, true);
                     let m = if row.module == "C3" {
                         ModuleSpec::C3 {
@@ -306,20 +313,16 @@ impl Architecture {
                     };
                     (m, c2, true)
                 }
-                "SPPF" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
-                    (
-                        ModuleSpec::Sppf {
-                            c1,
-                            c2,
-                            k: int(1, Some(5))? as usize,
-                        },
+                "SPPF" => (
+                    ModuleSpec::Sppf {
+                        c1,
                         c2,
-                        false,
-                    )
-                }
+                        k: int(1, Some(5))? as usize,
+                    },
+                    c2,
+                    false,
+                ),
                 "SE" => {
-                    let (c1, c2) = (c_in(0), width(int(0, None)?));
                     if c1 != c2 {
                         return Err(err(format!("SE keeps its channels: input {c1}, requested {c2}")));
                     }
