@@ -57,6 +57,5 @@ pub fn align_trajectory(
             Sim3::scale_only(s.scale)
         }
     };
-    let poses = estimate.poses.iter().map(|p| transform.transform_pose(p)).collect();
-    Ok((Trajectory::new(estimate.stamps.clone(), poses), transform))
+    Ok((estimate.transformed(&transform), transform))
 }

@@ -7,7 +7,7 @@
 
 use crate::text::{numbered_lines, parse_f64, read_text};
 use crate::{IoError, Result};
-use gy_geom::{Se3, Vec3};
+use gy_geom::{Se3, Sim3, Vec3};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -57,6 +57,15 @@ impl Trajectory {
         Trajectory {
             stamps: ids.iter().map(|&i| self.stamps[i]).collect(),
             poses: ids.iter().map(|&i| self.poses[i]).collect(),
+        }
+    }
+
+    /// The same trajectory with every pose mapped through `transform` (e.g. an alignment that
+    /// takes it into a reference's frame).
+    pub fn transformed(&self, transform: &Sim3) -> Trajectory {
+        Trajectory {
+            stamps: self.stamps.clone(),
+            poses: self.poses.iter().map(|p| transform.transform_pose(p)).collect(),
         }
     }
 

@@ -53,8 +53,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     plot_result(&ape, &ape_png, &PlotOptions::default()).context("writing the APE plot")?;
     plot_result(&rpe, &rpe_png, &PlotOptions::default()).context("writing the RPE plot")?;
     let aligned = args.out.join("estimate_aligned.txt");
-    let poses = estimate.poses.iter().map(|p| ape.transform.transform_pose(p)).collect();
-    Trajectory::new(estimate.stamps.clone(), poses).write_tum(&aligned)?;
+    estimate.transformed(&ape.transform).write_tum(&aligned)?;
     println!(
         "wrote {}, {} and {}",
         ape_png.display(),

@@ -113,12 +113,8 @@ pub fn finish(result: &EvalResult, c: &CommonEvalArgs, estimate: &Trajectory) ->
         .context("writing the plot")?;
     }
     if let Some(path) = &c.save_aligned {
-        let poses = estimate
-            .poses
-            .iter()
-            .map(|p| result.transform.transform_pose(p))
-            .collect();
-        Trajectory::new(estimate.stamps.clone(), poses)
+        estimate
+            .transformed(&result.transform)
             .write_tum(path)
             .context("saving the aligned estimate")?;
     }
