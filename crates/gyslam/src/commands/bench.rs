@@ -1,6 +1,7 @@
 //! `gyslam bench orb`: extraction time per frame over a folder of images.
 
 use crate::cli::{BenchCommand, BenchOrbArgs};
+use crate::commands::files_with_extensions;
 use crate::commands::orb::{extractor, load_gray};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
@@ -109,17 +110,9 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 fn orb(args: BenchOrbArgs) -> Result<()> {
     let ex = extractor(&args.orb)?;
-    let mut files: Vec<_> = std::fs::read_dir(&args.images)
+    let files = files_with_extensions(&args.images, &["png", "jpg", "jpeg", "bmp", "pgm"])
         .with_context(|| format!("reading {}", args.images.display()))
-        .map_err(|e| BadInput(format!("{e:#}")))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp" | "pgm"))
-        })
-        .collect();
-    files.sort();
+        .map_err(|e| BadInput(format!("{e:#}")))?;
     if files.is_empty() {
         return Err(BadInput(format!("{}: no PNG/JPEG images", args.images.display())).into());
     }

@@ -2,6 +2,7 @@
 //! copies and JSON.
 
 use crate::cli::DetectRunArgs;
+use crate::commands::files_with_extensions;
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
 use gy_detect::{DetectOptions, Detection, Detector, YoloDetector};
@@ -41,16 +42,8 @@ struct JsonImage {
 
 fn images_of(source: &Path) -> Result<Vec<PathBuf>> {
     if source.is_dir() {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(source)
-            .with_context(|| format!("reading {}", source.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                p.extension()
-                    .and_then(|e| e.to_str())
-                    .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp"))
-            })
-            .collect();
-        v.sort();
+        let v = files_with_extensions(source, &["png", "jpg", "jpeg", "bmp"])
+            .with_context(|| format!("reading {}", source.display()))?;
         if v.is_empty() {
             return Err(BadInput(format!("{}: no images", source.display())).into());
         }

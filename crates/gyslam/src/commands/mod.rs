@@ -5,3 +5,20 @@ pub mod detect_run;
 pub mod eval;
 pub mod orb;
 pub mod sim;
+
+use std::path::{Path, PathBuf};
+
+/// The files directly in `dir` whose extension (any case) is one of `extensions`, sorted by path
+/// so that runs visit images in the same order on every machine.
+pub(crate) fn files_with_extensions(dir: &Path, extensions: &[&str]) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
