@@ -501,18 +501,21 @@ impl Network {
         let mut saved: Vec<Option<Tensor>> = vec![None; self.ops.len()];
         let mut prev: Option<Tensor> = None;
         for (i, (op, layer)) in self.ops.iter().zip(&self.arch.layers).enumerate() {
+            // A layer's input is the previous layer's output, or one that `keep` told us to save.
+            let input = |f: usize| {
+                if f + 1 == i {
+                    prev.as_ref().unwrap()
+                } else {
+                    saved[f].as_ref().unwrap()
+                }
+            };
             if let Op::Detect { convs, na, no } = op {
                 return layer
                     .from
                     .iter()
                     .zip(convs)
                     .map(|(&f, conv)| {
-                        let x = if f + 1 == i {
-                            prev.as_ref().unwrap()
-                        } else {
-                            saved[f].as_ref().unwrap()
-                        };
-                        let y = conv.forward(x);
+                        let y = conv.forward(input(f));
                         let (h, w) = (y.h, y.w);
                         let mut data = vec![0.0f32; na * h * w * no];
                         for a in 0..*na {
@@ -537,17 +540,7 @@ impl Network {
                 let inputs: Vec<&Tensor> = if i == 0 {
                     vec![image]
                 } else {
-                    layer
-                        .from
-                        .iter()
-                        .map(|&f| {
-                            if f + 1 == i {
-                                prev.as_ref().unwrap()
-                            } else {
-                                saved[f].as_ref().unwrap()
-                            }
-                        })
-                        .collect()
+                    layer.from.iter().map(|&f| input(f)).collect()
                 };
                 op.forward(&inputs)
             };
