@@ -1,7 +1,7 @@
 //! The network built from an [`Architecture`] and PyTorch-named weights (BatchNorm folded at
 //! load), and its forward pass to the raw head maps.
 
-use super::ops::{maxpool_same, sigmoid, upsample_nearest, Act, Conv};
+use super::ops::{carafe, maxpool_same, sigmoid, upsample_nearest, Act, Conv, ConvShape};
 use super::tensor::Tensor;
 use super::weights::{ParamSource, WeightsError};
 use crate::arch::{Architecture, ModuleSpec};
@@ -81,12 +81,7 @@ impl Loader<'_> {
         let (gamma, beta, mean, var) = (bn("weight")?, bn("bias")?, bn("running_mean")?, bn("running_var")?);
         let act = if act { Act::Silu } else { Act::None };
         Ok(Conv::folded(
-            c1,
-            c2,
-            k,
-            s,
-            p,
-            g,
+            ConvShape { c1, c2, k, s, p, g },
             &w,
             [&gamma, &beta, &mean, &var],
             self.eps,
@@ -95,17 +90,19 @@ impl Loader<'_> {
     }
 
     fn conv_bias(&self, prefix: &str, c1: usize, c2: usize, k: usize, p: usize) -> Result<Conv, WeightsError> {
-        Ok(Conv {
-            c1,
-            c2,
-            k,
-            s: 1,
-            p,
-            g: 1,
-            weight: self.w.tensor(&format!("{prefix}.weight"), &[c2, c1, k, k])?,
-            bias: self.w.tensor(&format!("{prefix}.bias"), &[c2])?,
-            act: Act::None,
-        })
+        Ok(Conv::new(
+            ConvShape {
+                c1,
+                c2,
+                k,
+                s: 1,
+                p,
+                g: 1,
+            },
+            self.w.tensor(&format!("{prefix}.weight"), &[c2, c1, k, k])?,
+            self.w.tensor(&format!("{prefix}.bias"), &[c2])?,
+            Act::None,
+        ))
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -287,64 +284,6 @@ fn add_coords(x: &Tensor) -> Tensor {
     data.extend((0..x.h).flat_map(|y| std::iter::repeat_n(coord(y, x.h), x.w)));
     data.extend((0..x.h).flat_map(|_| (0..x.w).map(|xx| coord(xx, x.w))));
     Tensor::from_vec(x.c + 2, x.h, x.w, data)
-}
-
-/// CARAFE: reassembly kernels predicted from the content (softmax over `k_up^2` taps), then
-/// for each channel and tap a weighted, shifted copy of the input accumulated into the output
-/// (channels in parallel).
-fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) -> Tensor {
-    use rayon::prelude::*;
-    let kernels = enc.forward(&comp.forward(x));
-    let (h2, w2) = (x.h * scale, x.w * scale);
-    let taps = k_up * k_up;
-    let r = (k_up / 2) as isize;
-    let plane = x.h * x.w;
-    // Softmax weights per tap as full-resolution planes; PixelShuffle: tap t at (i, j) is
-    // input channel t * s^2 + (i % s) * s + (j % s) at (i / s, j / s).
-    let mut wts = vec![0.0f32; taps * h2 * w2];
-    let mut v = vec![0.0f32; taps];
-    for i in 0..h2 {
-        for j in 0..w2 {
-            let sub = (i % scale) * scale + (j % scale);
-            let at = (i / scale) * x.w + j / scale;
-            let mut mx = f32::NEG_INFINITY;
-            for (t, e) in v.iter_mut().enumerate() {
-                *e = kernels.data[(t * scale * scale + sub) * plane + at];
-                mx = mx.max(*e);
-            }
-            let mut sum = 0.0f32;
-            for e in v.iter_mut() {
-                *e = super::ops::fast_exp(*e - mx);
-                sum += *e;
-            }
-            for (t, e) in v.iter().enumerate() {
-                wts[t * h2 * w2 + i * w2 + j] = e / sum;
-            }
-        }
-    }
-    let mut out = Tensor::zeros(x.c, h2, w2);
-    out.data.par_chunks_mut(h2 * w2).enumerate().for_each(|(c, dst)| {
-        let src = x.plane(c);
-        for t in 0..taps {
-            let (dy, dx) = ((t / k_up) as isize - r, (t % k_up) as isize - r);
-            let wt = &wts[t * h2 * w2..(t + 1) * h2 * w2];
-            for i in 0..h2 {
-                let y = (i / scale) as isize + dy;
-                if y < 0 || y >= x.h as isize {
-                    continue;
-                }
-                let srow = &src[y as usize * x.w..(y as usize + 1) * x.w];
-                let (drow, wrow) = (&mut dst[i * w2..(i + 1) * w2], &wt[i * w2..(i + 1) * w2]);
-                for j in 0..w2 {
-                    let xx = (j / scale) as isize + dx;
-                    if xx >= 0 && xx < x.w as isize {
-                        drow[j] += wrow[j] * srow[xx as usize];
-                    }
-                }
-            }
-        }
-    });
-    out
 }
 
 impl Op {

@@ -1,0 +1,172 @@
+//! CARAFE (content-aware reassembly of features) up-sampling: a reassembly kernel of
+//! `k_up x k_up` taps is predicted for every output pixel (compressor 1x1 conv, encoder conv,
+//! pixel shuffle, softmax), then each output is the kernel-weighted sum of the input's
+//! `k_up x k_up` neighbourhood around its source pixel.
+//!
+//! The reassembly is the costly part on a CPU (PyTorch's unfold materialises every
+//! neighbourhood). Here each input row is up-sampled (nearest) once into a zero-padded line, so
+//! every tap becomes a plain multiply-add of a shifted line with a weight row: contiguous and
+//! vectorised, no per-element bounds tests. Channels are shared out to the rayon pool.
+
+use rayon::prelude::*;
+
+use super::{fast_exp, fast_path, Conv, Kernel};
+use crate::nn::tensor::Tensor;
+
+pub fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) -> Tensor {
+    let kernels = enc.forward(&comp.forward(x));
+    let weights = fast_path::<Weights, _>((&kernels, (x.h, x.w), scale, k_up));
+    let (h2, w2) = (x.h * scale, x.w * scale);
+    let mut out = Tensor::zeros(x.c, h2, w2);
+    out.data
+        .par_chunks_mut(h2 * w2)
+        .enumerate()
+        .for_each(|(c, dst)| fast_path::<Reassemble, _>((x.plane(c), (x.h, x.w), &weights, scale, k_up, dst)));
+    out
+}
+
+struct Weights;
+type WeightsArgs<'a> = (&'a Tensor, (usize, usize), usize, usize);
+
+impl<'a> Kernel<WeightsArgs<'a>> for Weights {
+    type Output = Vec<f32>;
+    #[inline(always)]
+    fn run(args: WeightsArgs<'a>) -> Vec<f32> {
+        reassembly_weights(args)
+    }
+}
+
+struct Reassemble;
+type ReassembleArgs<'a> = (&'a [f32], (usize, usize), &'a [f32], usize, usize, &'a mut [f32]);
+
+impl<'a> Kernel<ReassembleArgs<'a>> for Reassemble {
+    type Output = ();
+    #[inline(always)]
+    fn run(args: ReassembleArgs<'a>) {
+        reassemble(args)
+    }
+}
+
+/// Softmax-normalised tap weights laid out `[output row][tap][output column]`, so one output
+/// row's weights for every tap are one contiguous block. PixelShuffle: tap `t` at output
+/// `(i, j)` is encoder channel `t * s^2 + (i % s) * s + (j % s)` at `(i / s, j / s)`.
+#[inline(always)]
+fn reassembly_weights((kernels, (h, w), scale, k_up): WeightsArgs) -> Vec<f32> {
+    let taps = k_up * k_up;
+    let (h2, w2) = (h * scale, w * scale);
+    let plane = h * w;
+    let mut weights = vec![0.0f32; h2 * taps * w2];
+    let mut max = vec![0.0f32; w2];
+    let mut sum = vec![0.0f32; w2];
+    for (i, block) in weights.chunks_mut(taps * w2).enumerate() {
+        let (y, sub_row) = (i / scale, i % scale);
+        for (t, row) in block.chunks_mut(w2).enumerate() {
+            for sub_col in 0..scale {
+                let channel = t * scale * scale + sub_row * scale + sub_col;
+                let src = &kernels.data[channel * plane + y * w..][..w];
+                for (xs, &v) in src.iter().enumerate() {
+                    row[xs * scale + sub_col] = v;
+                }
+            }
+        }
+        max.fill(f32::NEG_INFINITY);
+        for row in block.chunks(w2) {
+            max.iter_mut().zip(row).for_each(|(m, &v)| *m = m.max(v));
+        }
+        sum.fill(0.0);
+        for row in block.chunks_mut(w2) {
+            for ((v, &m), s) in row.iter_mut().zip(&max).zip(sum.iter_mut()) {
+                *v = fast_exp(*v - m);
+                *s += *v;
+            }
+        }
+        sum.iter_mut().for_each(|s| *s = 1.0 / *s);
+        for row in block.chunks_mut(w2) {
+            row.iter_mut().zip(&sum).for_each(|(v, &inv)| *v *= inv);
+        }
+    }
+    weights
+}
+
+/// One channel: `dst[i][j] = sum over taps (dy, dx) of weight * src[i / s + dy][j / s + dx]`.
+#[inline(always)]
+fn reassemble((src, (h, w), weights, scale, k_up, dst): ReassembleArgs) {
+    let taps = k_up * k_up;
+    let r = k_up / 2;
+    let w2 = w * scale;
+    // `line[pad + j]` is the input row up-sampled to output column j; zeros outside, so the
+    // shift by `scale * dx` of tap dx reads padding where the neighbourhood leaves the map.
+    let pad = scale * r;
+    let mut line = vec![0.0f32; w2 + 2 * pad];
+    for y in 0..h {
+        for (xs, &v) in src[y * w..(y + 1) * w].iter().enumerate() {
+            line[pad + xs * scale..pad + (xs + 1) * scale].fill(v);
+        }
+        // Output rows i with i / s + dy == y for some tap row dy in [-r, r].
+        for ky in 0..k_up {
+            let Some(base) = (y + r).checked_sub(ky) else {
+                continue;
+            };
+            for i in base * scale..((base + 1) * scale).min(h * scale) {
+                let drow = &mut dst[i * w2..(i + 1) * w2];
+                for kx in 0..k_up {
+                    let wrow = &weights[(i * taps + ky * k_up + kx) * w2..][..w2];
+                    let shifted = &line[kx * scale..kx * scale + w2];
+                    for ((d, &wt), &v) in drow.iter_mut().zip(wrow).zip(shifted) {
+                        *d += wt * v;
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::conv::tests::{max_error, random_conv};
+    use super::*;
+
+    /// CARAFE as written in the paper's reference code: per output pixel, softmax over the
+    /// pixel-shuffled kernel, then the weighted neighbourhood of the source pixel.
+    fn naive(x: &Tensor, comp: &Conv, enc: &Conv, s: usize, k_up: usize) -> Tensor {
+        let kernels = enc.forward(&comp.forward(x));
+        let (h2, w2, r) = (x.h * s, x.w * s, (k_up / 2) as isize);
+        let mut out = Tensor::zeros(x.c, h2, w2);
+        for i in 0..h2 {
+            for j in 0..w2 {
+                let logits: Vec<f64> = (0..k_up * k_up)
+                    .map(|t| {
+                        let ch = t * s * s + (i % s) * s + j % s;
+                        kernels.data[(ch * x.h + i / s) * x.w + j / s] as f64
+                    })
+                    .collect();
+                let m = logits.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let total: f64 = logits.iter().map(|v| (v - m).exp()).sum();
+                for c in 0..x.c {
+                    let mut acc = 0.0f64;
+                    for (t, l) in logits.iter().enumerate() {
+                        let yy = (i / s) as isize + (t / k_up) as isize - r;
+                        let xx = (j / s) as isize + (t % k_up) as isize - r;
+                        if yy >= 0 && xx >= 0 && (yy as usize) < x.h && (xx as usize) < x.w {
+                            let v = x.data[(c * x.h + yy as usize) * x.w + xx as usize] as f64;
+                            acc += (l - m).exp() / total * v;
+                        }
+                    }
+                    out.data[(c * h2 + i) * w2 + j] = acc as f32;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn reassembly_equals_the_definition() {
+        for (h, w, s, k_up) in [(5, 7, 2, 5), (1, 1, 2, 5), (4, 3, 2, 3), (3, 4, 3, 3)] {
+            let (comp, mut rnd) = random_conv((6, 4, 1, 1, 0, 1), 7);
+            let (enc, _) = random_conv((4, s * s * k_up * k_up, 3, 1, 1, 1), 8);
+            let x = Tensor::from_vec(6, h, w, (0..6 * h * w).map(|_| rnd()).collect());
+            let err = max_error(&carafe(&x, &comp, &enc, s, k_up), &naive(&x, &comp, &enc, s, k_up));
+            assert!(err < 1e-5, "{h}x{w} s{s} k{k_up}: {err}");
+        }
+    }
+}

@@ -1,0 +1,248 @@
+//! Depthwise convolution (one `k x k` filter per channel) with bias and activation fused.
+//!
+//! GEMM does nothing for a filter that sees one channel, so this is a direct kernel. Each
+//! channel is first copied into zero-padded rows, so every tap of every output is inside the
+//! buffer: no border cases, and each tap is one multiply-add of a contiguous run of the padded
+//! row into the outputs, 64 at a time in registers. For stride 2 the padded rows are split
+//! into even and odd columns, which turns tap `kx` into a contiguous run of the `kx % 2` half
+//! from `kx / 2`: the same kernel, no strided gathers. Channels are shared out to the pool.
+
+use rayon::prelude::*;
+
+use super::conv::Conv;
+use super::{fast_path, silu, Act, Kernel};
+use crate::nn::tensor::Tensor;
+
+/// Outputs computed together: at most four AVX-512 registers, fewer on narrow maps (whose
+/// rows would otherwise leave most lanes idle).
+const BLOCK: usize = 64;
+/// Below this many multiply-adds a layer runs on the calling thread (waking the pool costs
+/// tens of microseconds, more than small layers take).
+const PARALLEL_MACS: usize = 1 << 22;
+
+pub(super) fn forward(conv: &Conv, x: &Tensor, ho: usize, wo: usize) -> Tensor {
+    let mut out = Tensor::zeros(conv.c2, ho, wo);
+    let kk = conv.k * conv.k;
+    let per_channel = |(c, dst): (usize, &mut [f32])| {
+        let weights = &conv.weight[c * kk..(c + 1) * kk];
+        let args = (conv, x.plane(c), (x.h, x.w), weights, conv.bias[c], dst, (ho, wo));
+        match wo.div_ceil(16) {
+            1 => fast_path::<Channel<16>, _>(args),
+            2 => fast_path::<Channel<32>, _>(args),
+            3 => fast_path::<Channel<48>, _>(args),
+            _ => fast_path::<Channel<BLOCK>, _>(args),
+        }
+    };
+    if rayon::current_num_threads() > 1 && x.c * ho * wo * kk >= PARALLEL_MACS {
+        out.data.par_chunks_mut(ho * wo).enumerate().for_each(per_channel);
+    } else {
+        out.data.chunks_mut(ho * wo).enumerate().for_each(per_channel);
+    }
+    out
+}
+
+/// A channel's filter, its input plane and size, its output plane and size.
+type ChannelArgs<'a> = (
+    &'a Conv,
+    &'a [f32],
+    (usize, usize),
+    &'a [f32],
+    f32,
+    &'a mut [f32],
+    (usize, usize),
+);
+
+/// One channel, `B` outputs at a time.
+struct Channel<const B: usize>;
+
+impl<'a, const B: usize> Kernel<ChannelArgs<'a>> for Channel<B> {
+    type Output = ();
+    #[inline(always)]
+    fn run(args: ChannelArgs<'a>) {
+        channel::<B>(args)
+    }
+}
+
+#[inline(always)]
+fn channel<const B: usize>((conv, src, (h, w), weights, bias, dst, (ho, wo)): ChannelArgs) {
+    let (k, s, p) = (conv.k, conv.s, conv.p);
+    assert!(s == 1 || s == 2, "depthwise stride {s} (yolov5's modules use 1 and 2)");
+    // Padded rows, split by column parity for stride 2: `phase` p of padded row r holds padded
+    // columns p, p + s, p + 2s, ... Each phase row is long enough for the last output's taps.
+    let hp = h + 2 * p;
+    let phase_len = wo + k / s;
+    // `B` spare values at the end: a block always reads `B` taps' worth; the values past the
+    // row end feed only outputs that are not stored.
+    let mut padded = vec![0.0f32; hp * s * phase_len + B];
+    for (y, srow) in src.chunks_exact(w).enumerate() {
+        let row = (y + p) * s;
+        if s == 1 {
+            padded[row * phase_len + p..][..w].copy_from_slice(srow);
+        } else {
+            // Padded column xx + p goes to phase (xx + p) % s at (xx + p) / s.
+            for phase in 0..s {
+                let first = (phase + s - p % s) % s; // the first xx with (xx + p) % s == phase
+                let dst = &mut padded[(row + phase) * phase_len + (first + p) / s..];
+                for (d, &v) in dst.iter_mut().zip(srow.iter().skip(first).step_by(s)) {
+                    *d = v;
+                }
+            }
+        }
+    }
+    let block = Block {
+        padded: &padded,
+        phase_len,
+        k,
+        s,
+        weights,
+        bias,
+        act: conv.act,
+        wo,
+    };
+    // Output rows in groups of ROWS: each padded row is loaded once per group and feeds every
+    // row of the group it is a tap of, and the group's accumulators are independent chains (one
+    // row alone waits on the multiply-add latency at every tap).
+    #[cfg(target_arch = "x86_64")]
+    if super::avx512_allowed() {
+        let mut oy = 0;
+        while oy < ho {
+            let r = ROWS.min(ho - oy);
+            let rows = &mut dst[oy * wo..(oy + r) * wo];
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            unsafe {
+                match (B / 16, r) {
+                    (1, ROWS) => avx512::rows::<1, ROWS>(&block, oy, rows),
+                    (2, ROWS) => avx512::rows::<2, ROWS>(&block, oy, rows),
+                    (3, ROWS) => avx512::rows::<3, ROWS>(&block, oy, rows),
+                    (_, ROWS) => avx512::rows::<4, ROWS>(&block, oy, rows),
+                    (1, _) => avx512::rows::<1, 1>(&block, oy, &mut rows[..wo]),
+                    (2, _) => avx512::rows::<2, 1>(&block, oy, &mut rows[..wo]),
+                    (3, _) => avx512::rows::<3, 1>(&block, oy, &mut rows[..wo]),
+                    (_, _) => avx512::rows::<4, 1>(&block, oy, &mut rows[..wo]),
+                }
+            }
+            oy += if r == ROWS { ROWS } else { 1 };
+        }
+        return;
+    }
+    let mut oy = 0;
+    while oy + ROWS <= ho {
+        block.rows::<B, ROWS>(oy, &mut dst[oy * wo..(oy + ROWS) * wo]);
+        oy += ROWS;
+    }
+    while oy < ho {
+        block.rows::<B, 1>(oy, &mut dst[oy * wo..(oy + 1) * wo]);
+        oy += 1;
+    }
+}
+
+/// Output rows computed together.
+const ROWS: usize = 4;
+
+/// A padded channel and its filter, ready to produce output rows.
+struct Block<'a> {
+    padded: &'a [f32],
+    phase_len: usize,
+    k: usize,
+    s: usize,
+    weights: &'a [f32],
+    bias: f32,
+    act: Act,
+    wo: usize,
+}
+
+impl Block<'_> {
+    /// Output rows `[oy, oy + R)` into `dst` (`R` rows of `wo`), `B` columns at a time.
+    #[inline(always)]
+    fn rows<const B: usize, const R: usize>(&self, oy: usize, dst: &mut [f32]) {
+        let (k, s, wo) = (self.k, self.s, self.wo);
+        let mut ox = 0;
+        while ox < wo {
+            let n = B.min(wo - ox);
+            let mut acc = [[self.bias; B]; R];
+            for row in oy * s..(oy + R - 1) * s + k {
+                for kx in 0..k {
+                    let start = (row * s + kx % s) * self.phase_len + kx / s + ox;
+                    let v: &[f32; B] = self.padded[start..start + B].try_into().expect("a full block");
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        // This padded row is tap row `ky` of output row oy + r, if any.
+                        let Some(ky) = row.checked_sub((oy + r) * s).filter(|&ky| ky < k) else {
+                            continue;
+                        };
+                        let wt = self.weights[ky * k + kx];
+                        for l in 0..B {
+                            acc[l] += wt * v[l];
+                        }
+                    }
+                }
+            }
+            for (r, acc) in acc.iter_mut().enumerate() {
+                if self.act == Act::Silu {
+                    acc[..n].iter_mut().for_each(|v| *v = silu(*v));
+                }
+                dst[r * wo + ox..r * wo + ox + n].copy_from_slice(&acc[..n]);
+            }
+            ox += n;
+        }
+    }
+}
+
+/// The same kernel with explicit AVX-512 registers: written as plain Rust, LLVM kept the
+/// accumulators on the stack and did not fuse the multiply-adds.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::super::{bias_act, Act};
+    use super::Block;
+
+    /// Output rows `[oy, oy + R)` into `dst`, `16 V` columns at a time.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn rows<const V: usize, const R: usize>(block: &Block, oy: usize, dst: &mut [f32]) {
+        let (k, s, wo) = (block.k, block.s, block.wo);
+        assert!(dst.len() >= R * wo);
+        let mut ox = 0;
+        while ox < wo {
+            let n = (16 * V).min(wo - ox);
+            let masks: [__mmask16; V] = std::array::from_fn(|v| {
+                let lanes = n.saturating_sub(16 * v).min(16);
+                ((1u32 << lanes) - 1) as __mmask16
+            });
+            let mut acc = [[_mm512_set1_ps(block.bias); V]; R];
+            for row in oy * s..(oy + R - 1) * s + k {
+                for kx in 0..k {
+                    let start = (row * s + kx % s) * block.phase_len + kx / s + ox;
+                    assert!(start + n <= block.padded.len());
+                    // SAFETY: the masks cover n values from `start`, inside `padded` (asserted).
+                    let v: [__m512; V] = std::array::from_fn(|v| unsafe {
+                        _mm512_maskz_loadu_ps(masks[v], block.padded.as_ptr().add(start + 16 * v))
+                    });
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        // This padded row is tap row `ky` of output row oy + r, if any.
+                        let Some(ky) = row.checked_sub((oy + r) * s).filter(|&ky| ky < k) else {
+                            continue;
+                        };
+                        let wt = _mm512_set1_ps(block.weights[ky * k + kx]);
+                        for (a, &x) in acc.iter_mut().zip(&v) {
+                            *a = _mm512_fmadd_ps(wt, x, *a);
+                        }
+                    }
+                }
+            }
+            for (r, acc) in acc.iter().enumerate() {
+                let out = &mut dst[r * wo + ox..r * wo + ox + n];
+                for (v, &a) in acc.iter().enumerate() {
+                    // SAFETY: the mask covers the part of `out`'s n values in vector v.
+                    unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(16 * v), masks[v], a) };
+                }
+                if block.act == Act::Silu {
+                    bias_act((out, 0.0, Act::Silu));
+                }
+            }
+            ox += n;
+        }
+    }
+}

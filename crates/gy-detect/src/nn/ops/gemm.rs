@@ -1,0 +1,407 @@
+//! The convolutions' matrix product `C = A . B + bias`, then the activation, with the weights
+//! `A` packed once at load time and the pixels `B` read where they lie.
+//!
+//! In the channels-first layout a 1x1 convolution's `B` is the input map itself (a channel per
+//! row, pixels contiguous), so a kernel that runs along pixels needs no packing of `B` at all:
+//! a general GEMM (matrixmultiply) copies all of `B` into panels for every layer, 13% of a GY
+//! forward pass. The AVX-512 micro-kernel keeps a 6 x 64 block of outputs in 24 registers,
+//! broadcasting six weights and loading four vectors of pixels per step; blocks of `KC` rows
+//! of `B` keep its columns in L1 while every row block of `A` passes over them. The bias seeds
+//! the accumulators and the activation runs on the block while it is still in L1.
+//! For k x k convolutions `B` is the im2col matrix, which is never built: each panel is
+//! gathered from the input map directly (a materialised im2col cost 12% of a GY pass).
+//! Without AVX-512 the product falls back to matrixmultiply on a materialised `B`.
+
+use super::conv::valid_columns;
+use super::{bias_act, Act};
+use crate::nn::tensor::Tensor;
+
+/// Where the product's `B` (`k x n`) comes from.
+#[derive(Debug, Clone, Copy)]
+pub enum Pixels<'a> {
+    /// `k` rows of `n` values, row `r` at `ptr + r * ld` (the caller vouches for the memory).
+    Rows { ptr: *const f32, ld: usize },
+    /// The im2col matrix of a `k x k` convolution (stride `s`, padding `p`) over the channels
+    /// of `x` from `c0`, whose rows are split into column phases ([`split_columns`]): row `(c, ky, kx)`, column `(oy, ox) - first` of a `wo`-wide output
+    /// map (`first` lets a band of output rows start at its own first pixel).
+    Patches {
+        x: &'a Tensor,
+        c0: usize,
+        first: usize,
+        k: usize,
+        s: usize,
+        p: usize,
+        wo: usize,
+    },
+}
+
+/// Where phase `phase` starts in a row of `w` pixels split into `s` column phases.
+#[inline(always)]
+fn phase_start(phase: usize, w: usize, s: usize) -> usize {
+    (0..phase).map(|q| (w - q.min(w)).div_ceil(s)).sum()
+}
+
+/// Each row of `x` rearranged into `s` phases: columns 0, s, 2s, ... then 1, s + 1, ... With
+/// it every tap of a stride-`s` convolution reads a contiguous run (stride 2 gathered element
+/// by element cost 8% of a GY pass). The identity for `s == 1`.
+pub fn split_columns(x: &Tensor, s: usize) -> std::borrow::Cow<'_, Tensor> {
+    if s == 1 {
+        return std::borrow::Cow::Borrowed(x);
+    }
+    let mut out = Tensor::zeros(x.c, x.h, x.w);
+    for (src, dst) in x.data.chunks(x.w).zip(out.data.chunks_mut(x.w)) {
+        let mut at = 0;
+        for phase in 0..s {
+            for v in src.iter().skip(phase).step_by(s) {
+                dst[at] = *v;
+                at += 1;
+            }
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
+impl Pixels<'_> {
+    /// Write rows `[k0, k0 + kc)`, columns `[n0, n0 + cols)` of `B` to `dst` (row stride `ld`;
+    /// columns `cols..ld` of each row are zeroed when `ld > cols`).
+    ///
+    /// # Safety
+    /// For `Rows`, the rows and columns read must be valid memory.
+    ///
+    /// `copy` moves one run (equal lengths): the runs are short, and LLVM turns a plain copy
+    /// loop into a call to memcpy, which cost more than the copying (9% of a GY pass).
+    #[inline(always)]
+    unsafe fn fill(
+        &self,
+        (k0, kc): (usize, usize),
+        (n0, cols): (usize, usize),
+        dst: &mut [f32],
+        ld: usize,
+        copy: impl Fn(&mut [f32], &[f32]),
+    ) {
+        match *self {
+            Pixels::Rows { ptr, ld: ldb } => {
+                for kk in 0..kc {
+                    // SAFETY: the caller's promise for `Rows`.
+                    let src = unsafe { std::slice::from_raw_parts(ptr.add((k0 + kk) * ldb + n0), cols) };
+                    let row = &mut dst[kk * ld..kk * ld + ld.max(cols)];
+                    copy(&mut row[..cols], src);
+                    row[cols..].fill(0.0);
+                }
+            }
+            Pixels::Patches {
+                x,
+                c0,
+                first,
+                k,
+                s,
+                p,
+                wo,
+            } => {
+                for kk in 0..kc {
+                    let r = k0 + kk;
+                    let (c, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+                    let row = &mut dst[kk * ld..kk * ld + ld.max(cols)];
+                    row.fill(0.0);
+                    let src = x.plane(c0 + c);
+                    let off = kx as isize - p as isize;
+                    let (lo, hi) = valid_columns(off, s, x.w, wo);
+                    // Input column ox * s + off lies in phase off mod s at ox + off div s.
+                    let (phase, shift) = (off.rem_euclid(s as isize) as usize, off.div_euclid(s as isize));
+                    let base = phase_start(phase, x.w, s);
+                    // The block's columns, one run per output row it touches.
+                    let mut j = 0;
+                    while j < cols {
+                        let (oy, ox) = ((first + n0 + j) / wo, (first + n0 + j) % wo);
+                        let run = (wo - ox).min(cols - j);
+                        let iy = (oy * s + ky) as isize - p as isize;
+                        let (a, b) = (ox.max(lo), (ox + run).min(hi));
+                        if iy >= 0 && (iy as usize) < x.h && a < b {
+                            let start = iy as usize * x.w + base + (a as isize + shift) as usize;
+                            let out = &mut row[j + a - ox..j + b - ox];
+                            copy(out, &src[start..start + (b - a)]);
+                        }
+                        j += run;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Rows of `A` (output channels) per micro-kernel block.
+const MR: usize = 6;
+/// Columns (pixels) per micro-kernel block: four 16-lane vectors.
+const NR: usize = 64;
+/// Rows of `B` per pass: 192 rows x 64 columns x 4 bytes = 48 KiB, one L1.
+const KC: usize = 192;
+
+/// `m x k` weights, row-major as given and packed for the micro-kernel: blocks of `MR` rows,
+/// each stored `k x MR` (the last block padded with zeros).
+#[derive(Debug, Clone)]
+pub struct PackedWeights {
+    pub m: usize,
+    pub k: usize,
+    rows: Vec<f32>,
+    packed: Vec<f32>,
+}
+
+impl PackedWeights {
+    pub fn new(m: usize, k: usize, a: &[f32]) -> PackedWeights {
+        assert_eq!(a.len(), m * k, "weights are m x k");
+        let blocks = m.div_ceil(MR);
+        let mut packed = vec![0.0f32; blocks * k * MR];
+        for (row, weights) in a.chunks(k).enumerate() {
+            let (block, r) = (row / MR, row % MR);
+            for (kk, &v) in weights.iter().enumerate() {
+                packed[(block * k + kk) * MR + r] = v;
+            }
+        }
+        PackedWeights {
+            m,
+            k,
+            rows: a.to_vec(),
+            packed,
+        }
+    }
+
+    /// `c[m x n] = act(A . B + bias)` for `n` columns of `b`, `c` with row stride `ldc`.
+    ///
+    /// # Safety
+    /// `b`'s rows (for `Pixels::Rows`) must be valid for reads of `n` values, `c` for writes of
+    /// `m` rows of `n` at stride `ldc`, and nothing else may access those elements of `c`.
+    pub unsafe fn product(&self, b: Pixels, n: usize, c: *mut f32, ldc: usize, bias: &[f32], act: Act) {
+        assert_eq!(bias.len(), self.m, "one bias per row");
+        #[cfg(target_arch = "x86_64")]
+        if super::avx512_allowed() {
+            // SAFETY: the CPU has AVX-512F; the pointers are the caller's promise.
+            unsafe { avx512::product(self, b, n, c, ldc, bias, act) };
+            return;
+        }
+        let materialised;
+        let (b, ldb) = match b {
+            Pixels::Rows { ptr, ld } => (ptr, ld),
+            patches => {
+                let mut all = vec![0.0f32; self.k * n];
+                // SAFETY: patches read only the tensor they borrow.
+                unsafe { patches.fill((0, self.k), (0, n), &mut all, n, |d, s| d.copy_from_slice(s)) };
+                materialised = all;
+                (materialised.as_ptr(), n)
+            }
+        };
+        // SAFETY: the caller's promise, as above.
+        unsafe {
+            matrixmultiply::sgemm(
+                self.m,
+                self.k,
+                n,
+                1.0,
+                self.rows.as_ptr(),
+                self.k as isize,
+                1,
+                b,
+                ldb as isize,
+                1,
+                0.0,
+                c,
+                ldc as isize,
+                1,
+            );
+        }
+        for (o, &bias) in bias.iter().enumerate() {
+            // SAFETY: row o of c, n elements (the caller's promise).
+            let row = unsafe { std::slice::from_raw_parts_mut(c.add(o * ldc), n) };
+            super::fast_path::<super::BiasAct, _>((row, bias, act));
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::{bias_act, Act, PackedWeights, Pixels, KC, MR, NR};
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn product(
+        a: &PackedWeights,
+        b: Pixels,
+        n: usize,
+        c: *mut f32,
+        ldc: usize,
+        bias: &[f32],
+        act: Act,
+    ) {
+        /// One `KC x NR` block of `B`, copied contiguous: rows of a map lie a plane apart, and
+        /// at strides near a multiple of 4 KiB they would fall into a few L1 sets and evict
+        /// each other (unpacked, the product ran at 77 GFLOP/s in GY instead of ~95).
+        #[repr(align(64))]
+        struct Panel([f32; KC * NR]);
+        let mut panel = Panel([0.0; KC * NR]);
+        let (m, k) = (a.m, a.k);
+        let blocks = m.div_ceil(MR);
+        for n0 in (0..n).step_by(NR) {
+            let cols = NR.min(n - n0);
+            let masks: [__mmask16; 4] = std::array::from_fn(|v| {
+                let lanes = cols.saturating_sub(16 * v).min(16);
+                ((1u32 << lanes) - 1) as __mmask16
+            });
+            for k0 in (0..k).step_by(KC) {
+                let kc = KC.min(k - k0);
+                let last = k0 + kc == k;
+                // SAFETY: rows [k0, k0 + kc) and columns [n0, n0 + cols) of B are the caller's.
+                // SAFETY (copy_run): this function runs with AVX-512F.
+                unsafe { b.fill((k0, kc), (n0, cols), &mut panel.0, NR, |d, s| copy_run(d, s)) };
+                for block in 0..blocks {
+                    let rows = MR.min(m - block * MR);
+                    // SAFETY: block `block` of the packed weights from row k0 has kc x MR values; the
+                    // B block is kc rows of `cols` from (k0, n0), the C block `rows` rows of `cols`
+                    // from (block * MR, n0): inside the caller's promise.
+                    unsafe {
+                        let ap = a.packed.as_ptr().add((block * k + k0) * MR);
+                        let bp = panel.0.as_ptr();
+                        let cp = c.add(block * MR * ldc + n0);
+                        let seed = if k0 == 0 {
+                            Some(bias.as_ptr().add(block * MR))
+                        } else {
+                            None
+                        };
+                        // As many vectors as the columns need: a narrow map's last block would
+                        // otherwise spend most of its multiply-adds on masked-off lanes.
+                        let args = (kc, ap, bp, cp, ldc, masks, seed);
+                        match cols.div_ceil(16) {
+                            4 => kernel_rows::<4>(rows, args),
+                            3 => kernel_rows::<3>(rows, args),
+                            2 => kernel_rows::<2>(rows, args),
+                            _ => kernel_rows::<1>(rows, args),
+                        }
+                        if last && act != Act::None {
+                            for r in 0..rows {
+                                bias_act((std::slice::from_raw_parts_mut(cp.add(r * ldc), cols), 0.0, act));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// `dst = src` (equal lengths) in masked 16-lane moves.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn copy_run(dst: &mut [f32], src: &[f32]) {
+        assert_eq!(dst.len(), src.len());
+        for (d, s) in dst.chunks_mut(16).zip(src.chunks(16)) {
+            let mask = ((1u32 << d.len()) - 1) as __mmask16;
+            // SAFETY: `d` and `s` hold d.len() <= 16 values, and the mask covers only those.
+            unsafe { _mm512_mask_storeu_ps(d.as_mut_ptr(), mask, _mm512_maskz_loadu_ps(mask, s.as_ptr())) };
+        }
+    }
+
+    /// The micro-kernel's operands: `kc`, packed weights, panel (row stride `NR`), outputs and
+    /// their row stride, the column masks, the bias that seeds a first pass.
+    type KernelArgs = (
+        usize,
+        *const f32,
+        *const f32,
+        *mut f32,
+        usize,
+        [__mmask16; 4],
+        Option<*const f32>,
+    );
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn kernel_rows<const V: usize>(rows: usize, args: KernelArgs) {
+        // SAFETY: the caller's promise for `args`; `rows` <= MR.
+        unsafe {
+            match rows {
+                6 => kernel::<6, V>(args),
+                5 => kernel::<5, V>(args),
+                4 => kernel::<4, V>(args),
+                3 => kernel::<3, V>(args),
+                2 => kernel::<2, V>(args),
+                _ => kernel::<1, V>(args),
+            }
+        }
+    }
+
+    /// `R` rows x up to `16 V` columns (lanes beyond `masks` untouched): `C = seed + A . B`
+    /// when `seed` (the bias) is given, else `C += A . B`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn kernel<const R: usize, const V: usize>((kc, a, b, c, ldc, masks, seed): KernelArgs) {
+        let ldb = NR;
+        // SAFETY (whole body): the pointers cover kc x MR weights, kc x 64 pixels and R x 64
+        // outputs at their strides, with the lanes outside `masks` never touched (masked loads
+        // and stores do not fault on them).
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); V]; R];
+            for (r, row) in acc.iter_mut().enumerate() {
+                for (v, lane) in row.iter_mut().enumerate() {
+                    *lane = match seed {
+                        Some(bias) => _mm512_set1_ps(*bias.add(r)),
+                        None => _mm512_maskz_loadu_ps(masks[v], c.add(r * ldc + 16 * v)),
+                    };
+                }
+            }
+            for kk in 0..kc {
+                let brow = b.add(kk * ldb);
+                let bv: [__m512; V] = std::array::from_fn(|v| _mm512_maskz_loadu_ps(masks[v], brow.add(16 * v)));
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let av = _mm512_set1_ps(*a.add(kk * MR + r));
+                    for (lane, &bl) in row.iter_mut().zip(&bv) {
+                        *lane = _mm512_fmadd_ps(av, bl, *lane);
+                    }
+                }
+            }
+            for (r, row) in acc.iter().enumerate() {
+                for (v, &lane) in row.iter().enumerate() {
+                    _mm512_mask_storeu_ps(c.add(r * ldc + 16 * v), masks[v], lane);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_product_equals_the_definition_across_blocks_and_tails() {
+        // m not a multiple of MR, k over two KC passes, n with a partial last block.
+        for &(m, k, n) in &[(13usize, 400usize, 83usize), (6, 192, 64), (1, 1, 1), (7, 5, 130)] {
+            let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 23) as f32 * 0.05 - 0.5).collect();
+            let b: Vec<f32> = (0..k * n).map(|i| ((i * 104729) % 31) as f32 * 0.03 - 0.4).collect();
+            let bias: Vec<f32> = (0..m).map(|i| i as f32 * 0.1).collect();
+            let mut c = vec![f32::NAN; m * n];
+            let packed = PackedWeights::new(m, k, &a);
+            // SAFETY: b is k x n, c is m x n.
+            unsafe {
+                packed.product(
+                    Pixels::Rows { ptr: b.as_ptr(), ld: n },
+                    n,
+                    c.as_mut_ptr(),
+                    n,
+                    &bias,
+                    Act::None,
+                )
+            };
+            for i in 0..m {
+                for j in 0..n {
+                    let want: f64 =
+                        bias[i] as f64 + (0..k).map(|t| a[i * k + t] as f64 * b[t * n + j] as f64).sum::<f64>();
+                    let got = c[i * n + j] as f64;
+                    assert!(
+                        (got - want).abs() < 1e-4 * (1.0 + want.abs()),
+                        "{m}x{k}x{n} at ({i}, {j}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+}

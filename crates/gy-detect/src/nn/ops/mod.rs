@@ -1,0 +1,167 @@
+//! Kernels of the inference engine: convolution (folded BatchNorm, bias, SiLU fused) as banded
+//! im2col + GEMM or directly for depthwise filters, CARAFE reassembly, max-pooling, nearest
+//! up-sampling, and the vectorisable exp / SiLU they share.
+//!
+//! Written for this project because no Rust tensor library came near onnxruntime on these
+//! layers (issue 5's table: depthwise at 0.3–14 GFLOP/s in candle and burn); the dense part
+//! stays on `matrixmultiply`'s AVX-512 GEMM.
+
+mod carafe;
+mod conv;
+mod depthwise;
+mod gemm;
+mod pool;
+
+pub use carafe::carafe;
+pub use conv::{Conv, ConvShape};
+pub use pool::{maxpool_same, upsample_nearest};
+
+#[cfg(test)]
+thread_local! {
+    /// Tests turn the AVX-512 kernels off to check the portable ones on this machine too.
+    static BASELINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether the AVX-512 kernels may run: the CPU has AVX-512F (and, in tests, they are not
+/// switched off for the calling thread).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn avx512_allowed() -> bool {
+    #[cfg(test)]
+    if BASELINE_ONLY.with(|b| b.get()) {
+        return false;
+    }
+    std::arch::is_x86_feature_detected!("avx512f")
+}
+
+/// Run `f` with the AVX-512 kernels switched off on this thread (the rayon pool's threads are
+/// not affected: use it with single-threaded work).
+#[cfg(test)]
+pub(crate) fn without_avx512<R>(f: impl FnOnce() -> R) -> R {
+    BASELINE_ONLY.with(|b| b.set(true));
+    let r = f();
+    BASELINE_ONLY.with(|b| b.set(false));
+    r
+}
+
+/// A kernel body for [`fast_path`]. `run` must be `#[inline(always)]` (and so must what it
+/// calls): only code inlined into the target-feature copy in `fast_path` is compiled for the
+/// wider registers. Closures and fn items do not work for this: their bodies stay in a
+/// separate baseline (SSE) function (the `FnOnce` shim), which is how the depthwise filters
+/// once ran on SSE unnoticed; an associated function of a type is called directly.
+pub(crate) trait Kernel<A> {
+    type Output;
+    fn run(args: A) -> Self::Output;
+}
+
+/// Run `K::run(args)` compiled for AVX-512 (or AVX2 + FMA) when the CPU has it (detected at
+/// run time), else as compiled for the baseline.
+#[inline(always)]
+pub(crate) fn fast_path<K: Kernel<A>, A>(args: A) -> K::Output {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn widest<K: Kernel<A>, A>(args: A) -> K::Output {
+            K::run(args)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn wide<K: Kernel<A>, A>(args: A) -> K::Output {
+            K::run(args)
+        }
+        if avx512_allowed() {
+            // SAFETY: the CPU supports AVX-512F (checked just above), which implies AVX2 + FMA.
+            return unsafe { widest::<K, A>(args) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { wide::<K, A>(args) };
+        }
+    }
+    K::run(args)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    None,
+    Silu,
+}
+
+/// `e^x` to ~2 ulp (Cephes' `expf` polynomial) in plain arithmetic, so loops over it
+/// vectorise; libm's `expf` is a call per element and took 8% of a GY forward pass.
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to the nearest integer
+    let x = x.clamp(-87.0, 88.0);
+    let shifted = x * LOG2E + MAGIC;
+    // The rounded integer sits in the low mantissa bits of `shifted` (no float-to-int
+    // conversion, which Rust saturates with scalar code).
+    let n_int = shifted.to_bits() as i32 - 0x4B40_0000;
+    let n = shifted - MAGIC;
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 0.166_666_65;
+    p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits(((n_int + 127) as u32) << 23)
+}
+
+#[inline(always)]
+pub fn silu(x: f32) -> f32 {
+    x / (1.0 + fast_exp(-x))
+}
+
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + fast_exp(-x))
+}
+
+/// [`bias_act`] as a [`Kernel`].
+pub(crate) struct BiasAct;
+
+impl<'a> Kernel<(&'a mut [f32], f32, Act)> for BiasAct {
+    type Output = ();
+    #[inline(always)]
+    fn run(args: (&'a mut [f32], f32, Act)) {
+        bias_act(args)
+    }
+}
+
+/// Add the bias and apply the activation to one channel's run of outputs, in place.
+#[inline(always)]
+pub(crate) fn bias_act((v, bias, act): (&mut [f32], f32, Act)) {
+    match act {
+        Act::Silu => v.iter_mut().for_each(|x| *x = silu(*x + bias)),
+        Act::None => v.iter_mut().for_each(|x| *x += bias),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        let mut worst = 0.0f64;
+        let mut x = -80.0f32;
+        while x < 80.0 {
+            let (a, b) = (fast_exp(x) as f64, (x as f64).exp());
+            worst = worst.max((a - b).abs() / b);
+            x += 0.0137;
+        }
+        assert!(worst < 3e-7, "relative error {worst:e}");
+        assert!(silu(-200.0).abs() < 1e-30 && (silu(200.0) - 200.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_vectorised_copy_computes_what_the_plain_one_does() {
+        let xs: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.037).collect();
+        let plain: Vec<f32> = xs.iter().map(|&x| silu(x + 0.25)).collect();
+        let mut wide = xs.clone();
+        fast_path::<BiasAct, _>((&mut wide, 0.25, Act::Silu));
+        assert_eq!(plain, wide);
+    }
+}
