@@ -41,9 +41,11 @@ pub struct Conv {
 
 /// Bytes of column block plus outputs one band aims at (about half an L2 of these Xeons).
 const BAND_BYTES: usize = 768 << 10;
-/// Below this many multiply-adds a layer runs on the calling thread (waking the pool costs
-/// tens of microseconds, more than small layers take).
-const PARALLEL_MACS: usize = 1 << 23;
+/// Below this many multiply-adds a layer runs on the calling thread. Measured on the 2-vCPU
+/// VM: splitting layers of 1-32 M multiply-adds made a GY pass slower (waking the pool is
+/// slow in a VM, and the two vCPUs slow each other's AVX-512 work by ~1.3x); only the few
+/// largest layers gain (docs/BENCHMARKS.md).
+const PARALLEL_MACS: usize = 1 << 27;
 
 /// The output buffer shared by the bands; each band writes only its own columns.
 #[derive(Clone, Copy)]
@@ -297,18 +299,19 @@ pub(super) mod tests {
 
     #[test]
     fn threads_and_bands_do_not_change_the_result() {
-        // Big enough to be split into bands and shared between threads.
-        for (i, shape) in [
-            (32, 48, 3, 1, 1, 1),
-            (32, 64, 1, 1, 0, 1),
-            (48, 48, 5, 1, 2, 48),
-            (32, 32, 3, 2, 1, 32),
+        // Each above PARALLEL_MACS, so split into bands shared between threads.
+        for (i, (shape, (h, w))) in [
+            ((32, 64, 3, 1, 1, 1), (160, 128)),
+            ((128, 256, 1, 1, 0, 1), (80, 80)),
+            ((256, 256, 5, 1, 2, 256), (160, 136)),
         ]
         .into_iter()
         .enumerate()
         {
             let (conv, mut rnd) = random_conv(shape, 40 + i as u64);
-            let x = Tensor::from_vec(conv.c1, 96, 80, (0..conv.c1 * 96 * 80).map(|_| rnd()).collect());
+            let (ho, wo) = conv.out_size(h, w);
+            assert!(conv.c2 * (conv.c1 / conv.g) * conv.k * conv.k * ho * wo >= PARALLEL_MACS);
+            let x = Tensor::from_vec(conv.c1, h, w, (0..conv.c1 * h * w).map(|_| rnd()).collect());
             let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
             let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
             let (a, b) = (one.install(|| conv.forward(&x)), three.install(|| conv.forward(&x)));

@@ -16,9 +16,11 @@ use crate::nn::tensor::Tensor;
 /// Outputs computed together: at most four AVX-512 registers, fewer on narrow maps (whose
 /// rows would otherwise leave most lanes idle).
 const BLOCK: usize = 64;
-/// Below this many multiply-adds a layer runs on the calling thread (waking the pool costs
-/// tens of microseconds, more than small layers take).
-const PARALLEL_MACS: usize = 1 << 22;
+/// Below this many multiply-adds a layer runs on the calling thread. Measured on the 2-vCPU
+/// VM: splitting layers of 1-32 M multiply-adds made a GY pass slower (waking the pool is
+/// slow in a VM, and the two vCPUs slow each other's AVX-512 work by ~1.3x); only the few
+/// largest layers gain (docs/BENCHMARKS.md).
+const PARALLEL_MACS: usize = 1 << 27;
 
 pub(super) fn forward(conv: &Conv, x: &Tensor, ho: usize, wo: usize) -> Tensor {
     let mut out = Tensor::zeros(conv.c2, ho, wo);
