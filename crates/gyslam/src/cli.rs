@@ -32,6 +32,8 @@ pub enum Command {
     Sim(SimArgs),
     /// The GY detector and its YOLOv5-family relatives: detect objects in images.
     Detect(DetectArgs),
+    /// Run RGB-D SLAM on a sequence (TUM layout): trajectory, keyframes, statistics.
+    Run(RunArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -385,6 +387,35 @@ pub struct RpeArgs {
     /// Choose the pairs on the reference's poses (evo's default: the estimate's).
     #[arg(long)]
     pub pairs_from_reference: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Sequence folder in TUM RGB-D layout (rgb.txt, depth.txt, rgb/, depth/).
+    #[arg(long, value_name = "DIR")]
+    pub sequence: PathBuf,
+    /// ORB-SLAM2/3 settings file or preset (TUM1, TUM2, TUM3); default: DIR/settings.yaml, else
+    /// the preset named by a freiburg1/2/3 folder name.
+    #[arg(long, value_name = "FILE")]
+    pub settings: Option<String>,
+    /// Output folder: trajectory.txt, keyframes.txt, stats.json.
+    #[arg(long, value_name = "OUT")]
+    pub out: PathBuf,
+    /// Dynamic-object detector (`none`: plain ORB-SLAM3-style RGB-D SLAM).
+    #[arg(long, default_value = "none")]
+    pub detector: String,
+    /// Turn the dense mapping thread off.
+    #[arg(long)]
+    pub no_dense: bool,
+    /// Run every stage in one thread, in order: bit-reproducible.
+    #[arg(long)]
+    pub sequential: bool,
+    /// Show a live viewer (not available in this build: a warning, then the run goes on).
+    #[arg(long)]
+    pub viewer: bool,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
 }
 
 #[derive(Debug, Args)]

@@ -4,6 +4,7 @@ pub mod detect;
 pub mod detect_run;
 pub mod eval;
 pub mod orb;
+pub mod run;
 pub mod sim;
 
 use std::path::{Path, PathBuf};

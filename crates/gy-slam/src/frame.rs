@@ -1,0 +1,104 @@
+//! One tracked image: its ORB features, undistorted positions, a depth for each keypoint and the
+//! virtual right-image coordinate derived from it (ORB-SLAM's `ComputeStereoFromRGBD`), the
+//! search grid, and the map points matched to its keypoints.
+
+use gy_geom::{Se3, Vec3};
+use gy_orb::{undistort_keypoints, undistorted_bounds, Descriptor, FeatureGrid, Features, KeyPoint};
+
+use crate::map::MapPointId;
+use crate::rig::Rig;
+
+/// A depth map in metres (0 or non-finite = no reading), row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct DepthView<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub metres: &'a [f32],
+}
+
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub id: u64,
+    pub timestamp: f64,
+    pub keypoints: Vec<KeyPoint>,
+    /// Undistorted keypoint positions (what tracking projects to and matches against).
+    pub positions: Vec<(f32, f32)>,
+    pub descriptors: Vec<Descriptor>,
+    /// Depth at each keypoint in metres, or a negative value where there is none.
+    pub depth: Vec<f32>,
+    /// The virtual right-image coordinate `u - bf / depth`, or negative without depth.
+    pub right_u: Vec<f32>,
+    pub grid: FeatureGrid,
+    /// Matched map point of each keypoint.
+    pub points: Vec<Option<MapPointId>>,
+    /// Keypoints whose match the last pose optimisation rejected.
+    pub outlier: Vec<bool>,
+    /// World-to-camera pose, once tracked.
+    pub pose: Option<Se3>,
+}
+
+impl Frame {
+    /// Depth is read at the keypoint's (distorted) pixel, as ORB-SLAM does; readings that are
+    /// not finite or not positive count as missing.
+    pub fn new(id: u64, timestamp: f64, features: Features, depth: DepthView, rig: &Rig) -> Frame {
+        let Features { keypoints, descriptors } = features;
+        let positions = undistort_keypoints(&keypoints, &rig.camera);
+        let (min_x, max_x, min_y, max_y) = undistorted_bounds(&rig.camera);
+        let grid = FeatureGrid::new(&positions, min_x, max_x, min_y, max_y);
+        let mut depth_at = Vec::with_capacity(keypoints.len());
+        let mut right_u = Vec::with_capacity(keypoints.len());
+        for (k, &(u, _)) in keypoints.iter().zip(&positions) {
+            let (x, y) = (k.x.round() as isize, k.y.round() as isize);
+            let d = if x >= 0 && y >= 0 && (x as usize) < depth.width && (y as usize) < depth.height {
+                depth.metres[y as usize * depth.width + x as usize]
+            } else {
+                0.0
+            };
+            if d.is_finite() && d > 0.0 {
+                depth_at.push(d);
+                right_u.push(u - (rig.bf / d as f64) as f32);
+            } else {
+                depth_at.push(-1.0);
+                right_u.push(-1.0);
+            }
+        }
+        let n = keypoints.len();
+        Frame {
+            id,
+            timestamp,
+            keypoints,
+            positions,
+            descriptors,
+            depth: depth_at,
+            right_u,
+            grid,
+            points: vec![None; n],
+            outlier: vec![false; n],
+            pose: None,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.keypoints.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.keypoints.is_empty()
+    }
+
+    /// The world point of keypoint `i` from its depth, given the pose; `None` without depth.
+    pub fn unproject(&self, i: usize, pose: &Se3, rig: &Rig) -> Option<Vec3> {
+        let z = self.depth[i];
+        if z <= 0.0 {
+            return None;
+        }
+        let (u, v) = self.positions[i];
+        let pc = rig.camera.unproject_undistorted(u as f64, v as f64, z as f64);
+        Some(pose.inverse_transform_point(&pc.into()).coords)
+    }
+
+    /// Keypoints with a depth reading closer than the close/far threshold.
+    pub fn is_close(&self, i: usize, rig: &Rig) -> bool {
+        self.depth[i] > 0.0 && (self.depth[i] as f64) < rig.th_depth
+    }
+}

@@ -1,0 +1,26 @@
+//! gy-slam: the RGB-D SLAM core of gyslam, after ORB-SLAM3 (Campos et al., 2021).
+//!
+//! - [`Rig`]: the RGB-D camera as tracking sees it (virtual stereo baseline, close/far depth).
+//! - [`Frame`]: one image's ORB features, depths, search grid and matched map points.
+//! - [`Map`]: keyframes and map points by id, covisibility graph, spanning tree.
+//! - [`Tracker`]: motion model / reference keyframe / local map tracking, pose optimisation,
+//!   keyframe decision, recovery and new maps when lost.
+//! - [`LocalMapping`]: keyframe insertion, point and keyframe culling.
+//! - [`Trajectory`](trajectory::FramePoses): every frame's pose, relative to its reference
+//!   keyframe as ORB-SLAM stores it, for the TUM trajectory file.
+
+pub mod frame;
+pub mod local_mapping;
+pub mod map;
+pub mod optimize;
+pub mod rig;
+pub mod search;
+pub mod tracking;
+pub mod trajectory;
+
+pub use frame::{DepthView, Frame};
+pub use local_mapping::LocalMapping;
+pub use map::{KeyFrame, KeyFrameId, Map, MapPoint, MapPointId};
+pub use rig::Rig;
+pub use tracking::{TrackOutcome, TrackState, Tracker, TrackingParams};
+pub use trajectory::FramePoses;

@@ -1,0 +1,65 @@
+//! The RGB-D camera as tracking sees it: intrinsics, the virtual stereo baseline that turns a
+//! depth reading into a right-image coordinate (ORB-SLAM's `mbf`), the close/far depth
+//! threshold, and the scale pyramid's factors and per-level measurement variances.
+
+use gy_geom::PinholeCamera;
+
+#[derive(Debug, Clone)]
+pub struct Rig {
+    pub camera: PinholeCamera,
+    /// Baseline times fx, in pixel-metres (`Camera.bf`).
+    pub bf: f64,
+    /// Points closer than this many metres are "close" (ThDepth x baseline): their depth is
+    /// trusted and they get a stereo (u, v, u_right) observation.
+    pub th_depth: f64,
+    /// `scale_factor^level` for every pyramid level.
+    pub scale_factors: Vec<f64>,
+    /// `scale^(2 level)`: the variance of a keypoint's position at that level, in pixels².
+    pub level_sigma2: Vec<f64>,
+    pub log_scale_factor: f64,
+}
+
+impl Rig {
+    /// `th_depth_baselines` is ORB-SLAM's `ThDepth`; the baseline is `bf / fx`.
+    pub fn new(camera: PinholeCamera, bf: f64, th_depth_baselines: f64, scale_factor: f64, levels: usize) -> Rig {
+        let scale_factors: Vec<f64> = (0..levels).map(|l| scale_factor.powi(l as i32)).collect();
+        let level_sigma2 = scale_factors.iter().map(|s| s * s).collect();
+        Rig {
+            camera,
+            bf,
+            th_depth: bf / camera.fx * th_depth_baselines,
+            scale_factors,
+            level_sigma2,
+            log_scale_factor: scale_factor.ln(),
+        }
+    }
+
+    pub fn levels(&self) -> usize {
+        self.scale_factors.len()
+    }
+
+    /// The pyramid level at which a point at `distance` metres would be seen, given the largest
+    /// distance at which it is still seen at level 0 (ORB-SLAM's `PredictScale`).
+    pub fn predict_level(&self, max_distance: f64, distance: f64) -> usize {
+        let ratio = max_distance / distance.max(1e-9);
+        let level = (ratio.ln() / self.log_scale_factor).ceil();
+        level.clamp(0.0, (self.levels() - 1) as f64) as usize
+    }
+
+    /// Project camera coordinates to undistorted pixels (tracking works on undistorted
+    /// keypoints, so no distortion here); `None` behind the camera.
+    #[inline]
+    pub fn project(&self, p: &gy_geom::Vec3) -> Option<(f64, f64)> {
+        if p.z <= 0.0 {
+            return None;
+        }
+        let c = &self.camera;
+        Some((c.fx * p.x / p.z + c.cx, c.fy * p.y / p.z + c.cy))
+    }
+
+    /// Whether an undistorted pixel lies in the image.
+    #[inline]
+    pub fn in_image(&self, u: f64, v: f64) -> bool {
+        u >= 0.0 && v >= 0.0 && u < self.camera.width as f64 && v < self.camera.height as f64
+    }
+}

@@ -1,0 +1,481 @@
+//! Tracking (ORB-SLAM3's `Tracking` for RGB-D): initialise a map from the first frame with
+//! enough depth; then per frame a first pose from the constant-velocity motion model (search by
+//! projection from the last frame) or, failing that, from the reference keyframe (descriptor
+//! matching), refined against the local map; the keyframe decision; and, when tracking is lost,
+//! recovery attempts against recent keyframes before a new map is started.
+
+use std::collections::{HashMap, HashSet};
+
+use gy_geom::Se3;
+
+use crate::frame::Frame;
+use crate::local_mapping::LocalMapping;
+use crate::map::{KeyFrame, KeyFrameId, Map, MapPointId};
+use crate::optimize::{optimize_pose, PoseObservation};
+use crate::rig::Rig;
+use crate::search::{predict_in_view, search_from_last_frame, search_keyframe, search_local_points};
+
+/// Tunables with ORB-SLAM3's values for RGB-D.
+#[derive(Debug, Clone)]
+pub struct TrackingParams {
+    /// Frames per second: the most frames between keyframes, and the relocalisation window.
+    pub fps: f64,
+    /// Keypoints a frame needs to initialise a map (ORB-SLAM: 500).
+    pub min_init_keypoints: usize,
+    /// Search window of the motion model, in pixels at level 0 (ORB-SLAM: 15 for RGB-D).
+    pub motion_window: f64,
+    /// Search window factor of the local map search (ORB-SLAM: 3 for RGB-D).
+    pub local_window: f64,
+    /// Frames of failed tracking after which a new map is started.
+    pub lost_frames_before_new_map: u64,
+}
+
+impl TrackingParams {
+    pub fn new(fps: f64) -> Self {
+        TrackingParams {
+            fps,
+            min_init_keypoints: 500,
+            motion_window: 15.0,
+            local_window: 3.0,
+            lost_frames_before_new_map: fps.round().max(1.0) as u64,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackState {
+    NotInitialised,
+    Ok,
+    /// Tracking failed since this frame id.
+    Lost(u64),
+}
+
+/// What tracking made of one frame.
+#[derive(Debug, Clone)]
+pub struct TrackOutcome {
+    /// World-to-camera pose in the active map's frame; `None` when the frame was not tracked.
+    pub pose: Option<Se3>,
+    /// Index of the map (0, 1, ... as maps are started) the pose belongs to.
+    pub map_index: usize,
+    pub reference: Option<KeyFrameId>,
+    pub new_keyframe: Option<KeyFrameId>,
+    pub inliers: usize,
+    pub state: TrackState,
+}
+
+pub struct Tracker {
+    pub rig: Rig,
+    pub params: TrackingParams,
+    pub map: Map,
+    pub local_mapping: LocalMapping,
+    /// Maps started so far (the active one included).
+    pub maps: usize,
+    state: TrackState,
+    last_frame: Option<Frame>,
+    /// `T_cur_w * T_w_last` of the last two tracked frames.
+    velocity: Option<Se3>,
+    reference: Option<KeyFrameId>,
+    last_keyframe_frame: u64,
+    last_relocalisation_frame: u64,
+    /// The last good pose, which seeds a new map so that the trajectory stays continuous.
+    last_good_pose: Option<Se3>,
+    local_keyframes: Vec<KeyFrameId>,
+    local_points: Vec<MapPointId>,
+    inliers: usize,
+}
+
+impl Tracker {
+    pub fn new(rig: Rig, params: TrackingParams) -> Tracker {
+        Tracker {
+            rig,
+            params,
+            map: Map::default(),
+            local_mapping: LocalMapping::default(),
+            maps: 0,
+            state: TrackState::NotInitialised,
+            last_frame: None,
+            velocity: None,
+            reference: None,
+            last_keyframe_frame: 0,
+            last_relocalisation_frame: 0,
+            last_good_pose: None,
+            local_keyframes: Vec::new(),
+            local_points: Vec::new(),
+            inliers: 0,
+        }
+    }
+
+    pub fn state(&self) -> TrackState {
+        self.state
+    }
+
+    pub fn track(&mut self, mut frame: Frame) -> TrackOutcome {
+        let map_index = self.maps.saturating_sub(1);
+        if self.state == TrackState::NotInitialised {
+            return self.initialise(frame);
+        }
+        let tracked = self.track_frame(&mut frame);
+        let mut new_keyframe = None;
+        if tracked {
+            if let Some(last) = &self.last_frame {
+                let (cur, prev) = (frame.pose.expect("tracked"), last.pose);
+                self.velocity = prev.map(|p| {
+                    let mut v = cur * p.inverse();
+                    v.rotation.renormalize();
+                    v
+                });
+            }
+            self.state = TrackState::Ok;
+            self.last_good_pose = frame.pose;
+            if self.need_new_keyframe(&frame) {
+                new_keyframe = Some(self.create_keyframe(&mut frame));
+            }
+            // Outliers found by the optimiser do not carry to the next frame.
+            for i in 0..frame.len() {
+                if frame.outlier[i] {
+                    frame.points[i] = None;
+                }
+            }
+        } else {
+            self.velocity = None;
+            let since = match self.state {
+                TrackState::Lost(since) => since,
+                _ => frame.id,
+            };
+            self.state = TrackState::Lost(since);
+            if frame.id - since >= self.params.lost_frames_before_new_map {
+                // Give up on this map and go on in a new one, seeded at the last good pose.
+                return self.initialise(frame);
+            }
+        }
+        let outcome = TrackOutcome {
+            pose: frame.pose.filter(|_| tracked),
+            map_index,
+            reference: self.reference,
+            new_keyframe,
+            inliers: self.inliers,
+            state: self.state,
+        };
+        if tracked {
+            self.last_frame = Some(frame);
+        }
+        outcome
+    }
+
+    /// Start a map from a frame with enough depth: every keypoint with depth becomes a point.
+    fn initialise(&mut self, mut frame: Frame) -> TrackOutcome {
+        let with_depth = frame.depth.iter().filter(|&&d| d > 0.0).count();
+        let map_index = self.maps.saturating_sub(1);
+        if frame.len() < self.params.min_init_keypoints || with_depth < 50 {
+            return TrackOutcome {
+                pose: None,
+                map_index,
+                reference: None,
+                new_keyframe: None,
+                inliers: 0,
+                state: self.state,
+            };
+        }
+        self.map = Map::default();
+        self.local_mapping = LocalMapping::default();
+        self.maps += 1;
+        let pose = self.last_good_pose.unwrap_or_else(Se3::identity);
+        frame.pose = Some(pose);
+        let id = self.map.next_keyframe_id();
+        self.map.add_keyframe(KeyFrame::from_frame(id, &frame, pose));
+        for i in 0..frame.len() {
+            if let Some(x) = frame.unproject(i, &pose, &self.rig) {
+                let p = self.map.add_point(x, id, i, &self.rig);
+                frame.points[i] = Some(p);
+            }
+        }
+        self.local_mapping.process(&mut self.map, id, &self.rig);
+        self.reference = Some(id);
+        self.last_keyframe_frame = frame.id;
+        self.velocity = None;
+        self.state = TrackState::Ok;
+        self.last_good_pose = Some(pose);
+        self.inliers = frame.points.iter().flatten().count();
+        self.local_keyframes = vec![id];
+        self.local_points = frame.points.iter().flatten().copied().collect();
+        let outcome = TrackOutcome {
+            pose: Some(pose),
+            map_index: self.maps - 1,
+            reference: Some(id),
+            new_keyframe: Some(id),
+            inliers: self.inliers,
+            state: self.state,
+        };
+        self.last_frame = Some(frame);
+        outcome
+    }
+
+    /// First pose (motion model, else reference keyframe, else recent keyframes when lost), then
+    /// the local map. Leaves the pose and matches in `frame`.
+    fn track_frame(&mut self, frame: &mut Frame) -> bool {
+        let lost = matches!(self.state, TrackState::Lost(_));
+        let mut ok = !lost && self.velocity.is_some() && self.track_motion_model(frame);
+        if !ok && !lost {
+            ok = self.track_reference_keyframe(frame, self.reference);
+        }
+        if !ok && lost {
+            ok = self.recover(frame);
+            if ok {
+                self.last_relocalisation_frame = frame.id;
+            }
+        }
+        ok && self.track_local_map(frame)
+    }
+
+    fn track_motion_model(&mut self, frame: &mut Frame) -> bool {
+        let Some(last) = &self.last_frame else { return false };
+        let Some(last_pose) = last.pose else { return false };
+        let predicted = self.velocity.expect("checked by the caller") * last_pose;
+        frame.pose = Some(predicted);
+        frame.points.fill(None);
+        let th = self.params.motion_window;
+        let mut n = search_from_last_frame(frame, last, &predicted, th, &self.map, &self.rig);
+        if n < 20 {
+            frame.points.fill(None);
+            n = search_from_last_frame(frame, last, &predicted, 2.0 * th, &self.map, &self.rig);
+        }
+        n >= 20 && self.optimise_and_discard(frame, &predicted) >= 10
+    }
+
+    fn track_reference_keyframe(&mut self, frame: &mut Frame, keyframe: Option<KeyFrameId>) -> bool {
+        let Some(kf) = keyframe.and_then(|k| self.map.keyframe(k)) else {
+            return false;
+        };
+        frame.points.fill(None);
+        let n = search_keyframe(frame, kf, &self.map);
+        if n < 15 {
+            return false;
+        }
+        let start = self.last_frame.as_ref().and_then(|f| f.pose).unwrap_or(kf.pose);
+        self.optimise_and_discard(frame, &start) >= 10
+    }
+
+    /// Lost: try the last reference keyframe and its covisible neighbours.
+    fn recover(&mut self, frame: &mut Frame) -> bool {
+        let Some(reference) = self.reference else { return false };
+        let mut candidates = vec![reference];
+        if let Some(kf) = self.map.keyframe(reference) {
+            candidates.extend(kf.best_covisible(5));
+        }
+        candidates
+            .into_iter()
+            .any(|k| self.track_reference_keyframe(frame, Some(k)))
+    }
+
+    /// Optimise from `start`; drop the outliers' matches. Returns the inliers that are map
+    /// points with observers.
+    fn optimise_and_discard(&mut self, frame: &mut Frame, start: &Se3) -> usize {
+        let (indices, observations) = self.observations(frame);
+        let result = optimize_pose(start, &observations, &self.rig);
+        frame.pose = Some(result.pose);
+        frame.outlier.fill(false);
+        let mut good = 0;
+        for (&i, &inlier) in indices.iter().zip(&result.inliers) {
+            if inlier {
+                good += frame.points[i]
+                    .and_then(|p| self.map.point(p))
+                    .is_some_and(|mp| !mp.observations.is_empty()) as usize;
+            } else {
+                frame.points[i] = None;
+            }
+        }
+        good
+    }
+
+    /// The frame's matches as pose-optimiser observations, with their keypoint indices.
+    fn observations(&self, frame: &Frame) -> (Vec<usize>, Vec<PoseObservation>) {
+        let mut indices = Vec::new();
+        let mut observations = Vec::new();
+        for (i, p) in frame.points.iter().enumerate() {
+            let Some(mp) = p.and_then(|p| self.map.point(p)) else {
+                continue;
+            };
+            let (u, v) = frame.positions[i];
+            let level = frame.keypoints[i].level as usize;
+            indices.push(i);
+            observations.push(PoseObservation {
+                point: mp.position,
+                u: u as f64,
+                v: v as f64,
+                right_u: (frame.right_u[i] >= 0.0).then_some(frame.right_u[i] as f64),
+                inv_sigma2: 1.0 / self.rig.level_sigma2[level],
+            });
+        }
+        (indices, observations)
+    }
+
+    /// Local keyframes (observers of the frame's points, their best covisible neighbours and
+    /// parents), local points, search them by projection, optimise again.
+    fn track_local_map(&mut self, frame: &mut Frame) -> bool {
+        self.update_local_keyframes(frame);
+        self.update_local_points();
+        let pose = frame.pose.expect("a first pose");
+        let matched: HashSet<MapPointId> = frame.points.iter().flatten().copied().collect();
+        for &p in &matched {
+            if let Some(mp) = self.map.point_mut(p) {
+                mp.visible += 1;
+            }
+        }
+        let mut predicted = Vec::new();
+        for &p in &self.local_points {
+            if matched.contains(&p) {
+                continue;
+            }
+            if let Some(pr) = predict_in_view(p, &self.map, &pose, &self.rig) {
+                predicted.push(pr);
+            }
+        }
+        for pr in &predicted {
+            if let Some(mp) = self.map.point_mut(pr.point) {
+                mp.visible += 1;
+            }
+        }
+        let recently_relocalised = frame.id < self.last_relocalisation_frame + self.params.fps as u64;
+        let th = if recently_relocalised {
+            5.0
+        } else {
+            self.params.local_window
+        };
+        search_local_points(frame, &predicted, th, &self.map, &self.rig);
+        let (indices, observations) = self.observations(frame);
+        let result = optimize_pose(&pose, &observations, &self.rig);
+        frame.pose = Some(result.pose);
+        frame.outlier.fill(false);
+        let mut inliers = 0;
+        for (&i, &inlier) in indices.iter().zip(&result.inliers) {
+            if inlier {
+                let p = frame.points[i].expect("an observation has a point");
+                if let Some(mp) = self.map.point_mut(p) {
+                    mp.found += 1;
+                    inliers += (!mp.observations.is_empty()) as usize;
+                }
+            } else {
+                frame.outlier[i] = true;
+            }
+        }
+        self.inliers = inliers;
+        if recently_relocalised && inliers < 50 {
+            return false;
+        }
+        inliers >= 30
+    }
+
+    fn update_local_keyframes(&mut self, frame: &Frame) {
+        let mut counts: HashMap<KeyFrameId, usize> = HashMap::new();
+        for p in frame.points.iter().flatten() {
+            if let Some(mp) = self.map.point(*p) {
+                for &(k, _) in &mp.observations {
+                    *counts.entry(k).or_default() += 1;
+                }
+            }
+        }
+        let mut first: Vec<(KeyFrameId, usize)> = counts.into_iter().collect();
+        first.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        if let Some(&(best, _)) = first.first() {
+            self.reference = Some(best);
+        }
+        let mut local: Vec<KeyFrameId> = first.iter().map(|&(k, _)| k).collect();
+        let mut seen: HashSet<KeyFrameId> = local.iter().copied().collect();
+        for &(k, _) in &first {
+            if local.len() >= 80 {
+                break;
+            }
+            let Some(kf) = self.map.keyframe(k) else { continue };
+            for n in kf.best_covisible(10).chain(kf.parent) {
+                if seen.insert(n) {
+                    local.push(n);
+                    break;
+                }
+            }
+        }
+        self.local_keyframes = local;
+    }
+
+    fn update_local_points(&mut self) {
+        let mut seen = HashSet::new();
+        self.local_points.clear();
+        for &k in &self.local_keyframes {
+            let Some(kf) = self.map.keyframe(k) else { continue };
+            for p in kf.points.iter().flatten() {
+                if self.map.point(*p).is_some() && seen.insert(*p) {
+                    self.local_points.push(*p);
+                }
+            }
+        }
+    }
+
+    /// ORB-SLAM3's `NeedNewKeyFrame` for RGB-D (local mapping is always idle when it runs in
+    /// the tracking thread).
+    fn need_new_keyframe(&self, frame: &Frame) -> bool {
+        let keyframes = self.map.keyframe_count();
+        let max_frames = self.params.fps.round() as u64;
+        if frame.id < self.last_relocalisation_frame + max_frames && keyframes as u64 > max_frames {
+            return false;
+        }
+        let min_observations = if keyframes <= 2 { 2 } else { 3 };
+        let reference_matches = self
+            .reference
+            .and_then(|k| self.map.keyframe(k))
+            .map_or(0, |kf| kf.tracked_points(&self.map, min_observations));
+        let (mut tracked_close, mut untracked_close) = (0, 0);
+        for i in 0..frame.len() {
+            if frame.is_close(i, &self.rig) {
+                if frame.points[i].is_some() && !frame.outlier[i] {
+                    tracked_close += 1;
+                } else {
+                    untracked_close += 1;
+                }
+            }
+        }
+        let need_close = tracked_close < 100 && untracked_close > 70;
+        let ratio = if keyframes < 2 { 0.4 } else { 0.75 };
+        let since = frame.id - self.last_keyframe_frame;
+        let c1a = since >= max_frames;
+        let c1b = since >= 1; // local mapping idle, min frames 0
+        let c1c = (self.inliers as f64) < reference_matches as f64 * 0.25 || need_close;
+        let c2 = ((self.inliers as f64) < reference_matches as f64 * ratio || need_close) && self.inliers > 15;
+        (c1a || c1b || c1c) && c2
+    }
+
+    /// A keyframe from the frame: its matches become observations, and its closest keypoints
+    /// with depth but no point become new points, until 100 points and past the close/far
+    /// threshold (ORB-SLAM's `CreateNewKeyFrame` for RGB-D).
+    fn create_keyframe(&mut self, frame: &mut Frame) -> KeyFrameId {
+        let pose = frame.pose.expect("tracked");
+        let id = self.map.next_keyframe_id();
+        self.map.add_keyframe(KeyFrame::from_frame(id, frame, pose));
+        for i in 0..frame.len() {
+            if let Some(p) = frame.points[i] {
+                if !frame.outlier[i] {
+                    self.map.add_observation(p, id, i);
+                }
+            }
+        }
+        let mut by_depth: Vec<usize> = (0..frame.len()).filter(|&i| frame.depth[i] > 0.0).collect();
+        by_depth.sort_by(|&a, &b| frame.depth[a].total_cmp(&frame.depth[b]).then(a.cmp(&b)));
+        let mut points = 0;
+        for i in by_depth {
+            let has_point = frame.points[i].is_some() && !frame.outlier[i];
+            if !has_point {
+                if let Some(x) = frame.unproject(i, &pose, &self.rig) {
+                    let p = self.map.add_point(x, id, i, &self.rig);
+                    frame.points[i] = Some(p);
+                    frame.outlier[i] = false;
+                }
+            }
+            points += 1;
+            if frame.depth[i] as f64 > self.rig.th_depth && points > 100 {
+                break;
+            }
+        }
+        self.local_mapping.process(&mut self.map, id, &self.rig);
+        self.reference = Some(id);
+        self.last_keyframe_frame = frame.id;
+        id
+    }
+}

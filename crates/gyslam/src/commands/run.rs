@@ -1,0 +1,305 @@
+//! `gyslam run`: RGB-D SLAM over a TUM-layout sequence. Wiring only: frames are decoded and
+//! their ORB features extracted in a producer thread (or in line with `--sequential`), and the
+//! tracker (gy-slam) consumes them in order.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use gy_io::{SequenceOptions, Settings, TumSequence};
+use gy_orb::{Features, GrayImage, OrbExtractor, OrbParams};
+use gy_slam::{DepthView, Frame, FramePoses, Rig, TrackState, Tracker, TrackingParams};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::cli::RunArgs;
+use crate::exit::BadInput;
+
+/// Frames decoded and extracted ahead of the tracker.
+const PREFETCH: usize = 4;
+
+/// The settings for a sequence: the given file or preset, else DIR/settings.yaml, else the
+/// TUM preset its folder name implies.
+pub fn settings_for(sequence: &Path, given: Option<&str>) -> Result<Settings> {
+    if let Some(spec) = given {
+        return Ok(Settings::load_or_preset(spec)?);
+    }
+    let own = sequence.join("settings.yaml");
+    if own.is_file() {
+        return Ok(Settings::load(&own)?);
+    }
+    let name = sequence
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    for (tag, preset) in [("freiburg1", "TUM1"), ("freiburg2", "TUM2"), ("freiburg3", "TUM3")] {
+        if name.contains(tag) {
+            return Ok(Settings::preset(preset).expect("a shipped preset"));
+        }
+    }
+    Err(BadInput(format!(
+        "{}: no settings.yaml there and the folder name names no TUM camera (freiburg1/2/3); pass --settings FILE or a preset (TUM1, TUM2, TUM3)",
+        sequence.display()
+    ))
+    .into())
+}
+
+/// A frame ready for tracking: features, depth in metres, depth image size.
+type Decoded = (Features, Vec<f32>, (usize, usize));
+
+/// One decoded frame with its features, or why it was skipped.
+struct Prepared {
+    index: usize,
+    timestamp: f64,
+    result: std::result::Result<Decoded, String>,
+    load_ms: f64,
+    orb_ms: f64,
+}
+
+fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, index: usize) -> Prepared {
+    let start = Instant::now();
+    let timestamp = sequence.frames[index].timestamp;
+    let frame = match sequence.load_frame(index) {
+        Ok(f) => f,
+        Err(e) => {
+            return Prepared {
+                index,
+                timestamp,
+                result: Err(e.to_string()),
+                load_ms: ms(start),
+                orb_ms: 0.0,
+            }
+        }
+    };
+    let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
+    let load_ms = ms(start);
+    let orb_start = Instant::now();
+    let result = gray
+        .map_err(|e| e.to_string())
+        .and_then(|g| extractor.extract(&g, None, 1).map_err(|e| e.to_string()))
+        .map(|features| {
+            let size = (frame.depth.width as usize, frame.depth.height as usize);
+            (features, frame.depth.to_metres(), size)
+        });
+    Prepared {
+        index,
+        timestamp,
+        result,
+        load_ms,
+        orb_ms: ms(orb_start),
+    }
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+#[derive(Serialize)]
+struct MsPerFrame {
+    load: f64,
+    orb: f64,
+    track: f64,
+    total: f64,
+}
+
+#[derive(Serialize)]
+pub struct Stats {
+    frames: usize,
+    tracked: usize,
+    lost: usize,
+    skipped: usize,
+    maps: usize,
+    keyframes: usize,
+    map_points: usize,
+    ms_per_frame: MsPerFrame,
+    wall_s: f64,
+    sequential: bool,
+    detector: String,
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let stats = run_sequence(&args)?;
+    eprintln!(
+        "{} frames: {} tracked, {} lost, {} skipped; {} map(s), {} keyframes, {} points; {:.1} ms/frame (median), {:.1} s; outputs in {}",
+        stats.frames,
+        stats.tracked,
+        stats.lost,
+        stats.skipped,
+        stats.maps,
+        stats.keyframes,
+        stats.map_points,
+        stats.ms_per_frame.total,
+        stats.wall_s,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Run SLAM as `args` say and write the outputs; the statistics are returned too.
+pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
+    if args.detector != "none" {
+        return Err(BadInput(format!(
+            "--detector {}: only `none` is available so far (the detection thread is issue 8)",
+            args.detector
+        ))
+        .into());
+    }
+    if args.viewer {
+        eprintln!("warning: --viewer: no viewer in this build; running without one");
+    }
+    let wall = Instant::now();
+    let settings = settings_for(&args.sequence, args.settings.as_deref())?;
+    let options = SequenceOptions {
+        depth_factor: settings.depth_map_factor,
+        ..SequenceOptions::default()
+    };
+    let sequence = TumSequence::open(&args.sequence, options)?;
+    let count = args.max_frames.unwrap_or(usize::MAX).min(sequence.len());
+    if count == 0 {
+        return Err(BadInput(format!("{}: no frames", args.sequence.display())).into());
+    }
+    let extractor = OrbExtractor::new(OrbParams::from(&settings.orb)).map_err(|e| BadInput(e.to_string()))?;
+    let rig = Rig::new(
+        settings.camera,
+        settings.bf,
+        settings.th_depth,
+        settings.orb.scale_factor,
+        settings.orb.n_levels as usize,
+    );
+    let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps));
+    let mut poses = FramePoses::default();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+
+    let bar = ProgressBar::new(count as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} frames {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let (mut load_ms, mut orb_ms, mut track_ms, mut total_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut tracked, mut lost, mut skipped) = (0, 0, 0);
+    let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
+        load_ms.push(p.load_ms);
+        orb_ms.push(p.orb_ms);
+        match p.result {
+            Err(e) => {
+                bar.suspend(|| eprintln!("warning: frame {} skipped: {e}", p.index));
+                skipped += 1;
+            }
+            Ok((features, depth, (w, h))) => {
+                let start = Instant::now();
+                let view = DepthView {
+                    width: w,
+                    height: h,
+                    metres: &depth,
+                };
+                let frame = Frame::new(p.index as u64, p.timestamp, features, view, &tracker.rig);
+                let outcome = tracker.track(frame);
+                track_ms.push(ms(start));
+                poses.push(p.timestamp, &outcome, &tracker.map);
+                if outcome.pose.is_some() {
+                    tracked += 1;
+                } else {
+                    lost += 1;
+                }
+                if let TrackState::Lost(_) = outcome.state {
+                    bar.set_message("lost");
+                } else {
+                    bar.set_message(format!("{} keyframes", tracker.map.keyframe_count()));
+                }
+            }
+        }
+        total_ms.push(ms(since));
+        bar.inc(1);
+    };
+    if args.sequential {
+        for index in 0..count {
+            let since = Instant::now();
+            let p = prepare(&sequence, &extractor, index);
+            consume(p, since, &mut tracker, &mut poses);
+        }
+    } else {
+        let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
+        std::thread::scope(|scope| {
+            let (sequence, extractor) = (&sequence, &extractor);
+            scope.spawn(move || {
+                for index in 0..count {
+                    if tx.send(prepare(sequence, extractor, index)).is_err() {
+                        break; // the tracker stopped
+                    }
+                }
+            });
+            let mut since = Instant::now();
+            for p in rx {
+                consume(p, since, &mut tracker, &mut poses);
+                since = Instant::now();
+            }
+        });
+    }
+    bar.finish_and_clear();
+    write_outputs(&args.out, &tracker, &poses)?;
+    let stats = Stats {
+        frames: count,
+        tracked,
+        lost,
+        skipped,
+        maps: tracker.maps,
+        keyframes: tracker.map.keyframe_count(),
+        map_points: tracker.map.point_count(),
+        ms_per_frame: MsPerFrame {
+            load: median(&mut load_ms),
+            orb: median(&mut orb_ms),
+            track: median(&mut track_ms),
+            total: median(&mut total_ms),
+        },
+        wall_s: wall.elapsed().as_secs_f64(),
+        sequential: args.sequential,
+        detector: args.detector.clone(),
+    };
+    let path = args.out.join("stats.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&stats)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(stats)
+}
+
+/// OUT/trajectory.txt (every tracked frame) and OUT/keyframes.txt, TUM format, camera-to-world,
+/// as ORB-SLAM3's SaveTrajectoryTUM and SaveKeyFrameTrajectoryTUM.
+fn write_outputs(out: &Path, tracker: &Tracker, poses: &FramePoses) -> Result<()> {
+    let active = tracker.maps.saturating_sub(1);
+    let frames = poses.camera_to_world(&tracker.map, active);
+    write_tum(&out.join("trajectory.txt"), &frames)?;
+    let keyframes: Vec<(f64, gy_geom::Se3)> = tracker
+        .map
+        .keyframes()
+        .map(|kf| (kf.timestamp, kf.pose.inverse()))
+        .collect();
+    write_tum(&out.join("keyframes.txt"), &keyframes)
+}
+
+fn write_tum(path: &PathBuf, poses: &[(f64, gy_geom::Se3)]) -> Result<()> {
+    let mut text = String::with_capacity(poses.len() * 100);
+    for (t, twc) in poses {
+        let p = twc.translation.vector;
+        let q = twc.rotation.coords; // (i, j, k, w)
+        text.push_str(&format!(
+            "{t:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
+            p.x, p.y, p.z, q.x, q.y, q.z, q.w
+        ));
+    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+}
