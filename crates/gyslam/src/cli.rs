@@ -21,7 +21,7 @@ pub enum Command {
         #[command(subcommand)]
         metric: EvalCommand,
     },
-    /// Run the embedded demo (an evaluation of a shipped trajectory pair).
+    /// The demo: simulate a short RGB-D sequence, run SLAM on it, evaluate against ground truth.
     Demo(DemoArgs),
     /// ORB features.
     Orb {
@@ -420,7 +420,10 @@ pub struct RunArgs {
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
-    /// Folder for the demo's outputs (plots, aligned trajectory).
+    /// Folder for the demo's outputs: the sequence, the run, plots.
     #[arg(long, default_value = "demo_out")]
     pub out: PathBuf,
+    /// Frames of the simulated sequence.
+    #[arg(long, default_value_t = 300)]
+    pub frames: usize,
 }

@@ -272,20 +272,44 @@ fn t_offset_shifts_the_estimate() {
 }
 
 #[test]
-fn demo_runs_on_its_embedded_data() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out_dir = tmp.path().join("demo");
+fn the_shipped_example_pair_evaluates_as_evo_does() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/demo");
     let out = Command::new(env!("CARGO_BIN_EXE_gyslam"))
-        .arg("demo")
-        .arg("--out")
-        .arg(&out_dir)
+        .args(["eval", "ape"])
+        .arg(root.join("groundtruth.txt"))
+        .arg(root.join("estimate.txt"))
+        .arg("-a")
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8(out.stdout).unwrap();
     // evo 1.38.1 on examples/demo with -a gives rmse 0.039834 (docs/BENCHMARKS.md).
     assert!(text.contains("      rmse\t0.039834"), "{text}");
-    for f in ["ape.png", "rpe.png", "estimate_aligned.txt"] {
+}
+
+#[test]
+fn demo_runs_the_pipeline_on_a_simulated_sequence() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out_dir = tmp.path().join("demo");
+    let out = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .arg("demo")
+        .arg("--out")
+        .arg(&out_dir)
+        // Enough of the xyz motion for a well-posed alignment (60 frames are nearly a line).
+        .arg("--frames")
+        .arg("150")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("rmse"), "{text}");
+    for f in [
+        "ape.png",
+        "rpe.png",
+        "run/trajectory.txt",
+        "run/stats.json",
+        "sequence/rgb.txt",
+    ] {
         assert!(out_dir.join(f).is_file(), "{f}");
     }
 }

@@ -145,7 +145,7 @@ pub fn optimize_pose(initial: &Se3, observations: &[PoseObservation], rig: &Rig)
     }
     let mut pose = *initial;
     for round in 0..ROUNDS {
-        let robust = round < ROUNDS - 2 + 1 && round != ROUNDS - 1;
+        let robust = round < ROUNDS - 1;
         pose = solve(observations, &inliers, initial, rig, robust);
         let mut count = 0;
         for (o, keep) in observations.iter().zip(inliers.iter_mut()) {
@@ -161,5 +161,80 @@ pub fn optimize_pose(initial: &Se3, observations: &[PoseObservation], rig: &Rig)
         pose,
         inliers,
         inlier_count,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gy_geom::PinholeCamera;
+
+    fn rig() -> Rig {
+        let camera = PinholeCamera {
+            fx: 535.4,
+            fy: 539.2,
+            cx: 320.1,
+            cy: 247.6,
+            width: 640,
+            height: 480,
+            distortion: Default::default(),
+        };
+        Rig::new(camera, 40.0, 40.0, 1.2, 8)
+    }
+
+    #[test]
+    fn recovers_the_pose_and_flags_the_wrong_matches() {
+        let rig = rig();
+        let truth = Se3::from_parts(
+            Translation3::new(0.1, -0.05, 0.2),
+            UnitQuaternion::from_euler_angles(0.02, -0.03, 0.05),
+        );
+        let mut state = 1u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut observations = Vec::new();
+        let mut wrong = Vec::new();
+        for i in 0..200 {
+            let pc = Vec3::new(rnd() * 4.0 - 2.0, rnd() * 3.0 - 1.5, 1.0 + rnd() * 4.0);
+            let world = truth.inverse_transform_point(&pc.into()).coords;
+            let (mut u, mut v) = rig.project(&pc).unwrap();
+            let bad = i % 5 == 0;
+            if bad {
+                // A wrong match: tens of pixels off.
+                u += 30.0 + rnd() * 40.0;
+                v -= 25.0 + rnd() * 40.0;
+            } else {
+                u += rnd() - 0.5;
+                v += rnd() - 0.5;
+            }
+            let close = pc.z < rig.th_depth;
+            observations.push(PoseObservation {
+                point: world,
+                u,
+                v,
+                right_u: close.then(|| u - rig.bf / pc.z),
+                inv_sigma2: 1.0,
+            });
+            wrong.push(bad);
+        }
+        let start = Se3::from_parts(
+            Translation3::new(0.13, -0.02, 0.17),
+            UnitQuaternion::from_euler_angles(0.0, -0.01, 0.06),
+        );
+        let r = optimize_pose(&start, &observations, &rig);
+        let dt = (r.pose.translation.vector - truth.translation.vector).norm();
+        let dr = r.pose.rotation.angle_to(&truth.rotation).to_degrees();
+        assert!(
+            dt < 5e-3 && dr < 0.1,
+            "translation error {dt} m, rotation error {dr} deg"
+        );
+        for (i, (&inlier, &bad)) in r.inliers.iter().zip(&wrong).enumerate() {
+            assert_eq!(inlier, !bad, "observation {i}");
+        }
+        assert_eq!(r.inlier_count, 160);
     }
 }

@@ -2,12 +2,12 @@
 //! their ORB features extracted in a producer thread (or in line with `--sequential`), and the
 //! tracker (gy-slam) consumes them in order.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::mpsc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use gy_io::{SequenceOptions, Settings, TumSequence};
+use gy_io::{SequenceOptions, Settings, Trajectory, TumSequence};
 use gy_orb::{Features, GrayImage, OrbExtractor, OrbParams};
 use gy_slam::{DepthView, Frame, FramePoses, Rig, TrackState, Tracker, TrackingParams};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -282,24 +282,14 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
 fn write_outputs(out: &Path, tracker: &Tracker, poses: &FramePoses) -> Result<()> {
     let active = tracker.maps.saturating_sub(1);
     let frames = poses.camera_to_world(&tracker.map, active);
-    write_tum(&out.join("trajectory.txt"), &frames)?;
     let keyframes: Vec<(f64, gy_geom::Se3)> = tracker
         .map
         .keyframes()
         .map(|kf| (kf.timestamp, kf.pose.inverse()))
         .collect();
-    write_tum(&out.join("keyframes.txt"), &keyframes)
-}
-
-fn write_tum(path: &PathBuf, poses: &[(f64, gy_geom::Se3)]) -> Result<()> {
-    let mut text = String::with_capacity(poses.len() * 100);
-    for (t, twc) in poses {
-        let p = twc.translation.vector;
-        let q = twc.rotation.coords; // (i, j, k, w)
-        text.push_str(&format!(
-            "{t:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
-            p.x, p.y, p.z, q.x, q.y, q.z, q.w
-        ));
+    for (name, poses) in [("trajectory.txt", frames), ("keyframes.txt", keyframes)] {
+        let (stamps, poses) = poses.into_iter().unzip();
+        Trajectory::new(stamps, poses).write_tum(out.join(name))?;
     }
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+    Ok(())
 }

@@ -95,7 +95,7 @@ fn sim_error(e: gy_sim::SimError) -> anyhow::Error {
     }
 }
 
-fn generate(cfg: &SimConfig, out: &Path, name: &str) -> Result<()> {
+pub(crate) fn generate(cfg: &SimConfig, out: &Path, name: &str) -> Result<()> {
     let bar = ProgressBar::new(cfg.frames as u64).with_style(
         ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} frames ({per_sec}, eta {eta})")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),

@@ -1,0 +1,172 @@
+//! The `gyslam run` contract: outputs, accuracy on a static simulator sequence, bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn gyslam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(args)
+        .output()
+        .expect("gyslam runs")
+}
+
+fn simulate(dir: &Path, camera: &str, frames: usize) {
+    let r = gyslam(&[
+        "sim",
+        "--camera",
+        camera,
+        "--agents",
+        "none",
+        "--frames",
+        &frames.to_string(),
+        "--seed",
+        "3",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+fn stats(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_static_sequence_is_tracked_to_under_a_centimetre() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate(&seq, "xyz", 120);
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&out);
+    assert_eq!(s["frames"], 120);
+    assert_eq!(s["tracked"], 120, "{s}");
+    assert_eq!(s["lost"], 0);
+    assert_eq!(s["maps"], 1);
+    for key in ["keyframes", "map_points", "wall_s"] {
+        assert!(s[key].as_f64().unwrap() > 0.0, "{key}: {s}");
+    }
+    for key in ["orb", "track", "total"] {
+        assert!(
+            s["ms_per_frame"][key].as_f64().unwrap() > 0.0,
+            "ms_per_frame.{key}: {s}"
+        );
+    }
+    let trajectory = std::fs::read_to_string(out.join("trajectory.txt")).unwrap();
+    assert_eq!(trajectory.lines().count(), 120);
+    assert!(
+        std::fs::read_to_string(out.join("keyframes.txt"))
+            .unwrap()
+            .lines()
+            .count()
+            >= 2
+    );
+    let e = gyslam(&[
+        "eval",
+        "ape",
+        seq.join("groundtruth.txt").to_str().unwrap(),
+        out.join("trajectory.txt").to_str().unwrap(),
+        "-a",
+        "--json",
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let ape: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    let rmse = ape["rmse"].as_f64().unwrap();
+    assert!(rmse < 0.01, "ATE RMSE {rmse} m");
+}
+
+#[test]
+fn sequential_runs_are_bit_reproducible() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    simulate(&seq, "halfsphere", 40);
+    let mut trajectories = Vec::new();
+    for name in ["a", "b"] {
+        let out = tmp.path().join(name);
+        let r = gyslam(&[
+            "run",
+            "--sequence",
+            seq.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--sequential",
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        trajectories.push(std::fs::read(out.join("trajectory.txt")).unwrap());
+    }
+    assert_eq!(trajectories[0], trajectories[1]);
+}
+
+#[test]
+fn bad_frames_are_skipped_or_lost_and_the_run_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate(&seq, "xyz", 30);
+    let rgb: Vec<String> = std::fs::read_to_string(seq.join("rgb.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect();
+    // A corrupt PNG, and a black frame with no depth.
+    std::fs::write(seq.join(&rgb[10]), b"not a png").unwrap();
+    let black = image::RgbImage::new(640, 480);
+    black.save(seq.join(&rgb[20])).unwrap();
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(stderr.contains("frame 10 skipped"), "{stderr}");
+    let s = stats(&out);
+    assert_eq!(s["skipped"], 1, "{s}");
+    assert_eq!(s["tracked"].as_u64().unwrap() + s["lost"].as_u64().unwrap(), 29, "{s}");
+    assert!(s["tracked"].as_u64().unwrap() >= 27, "{s}");
+}
+
+#[test]
+fn a_sequence_without_settings_is_bad_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    simulate(&seq, "xyz", 3);
+    std::fs::remove_file(seq.join("settings.yaml")).unwrap();
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        tmp.path().join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(stderr.contains("--settings"), "{stderr}");
+    // A preset by name works.
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--settings",
+        "TUM1",
+        "--out",
+        tmp.path().join("o").to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        tmp.path().join("missing").to_str().unwrap(),
+        "--out",
+        "x",
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+}
