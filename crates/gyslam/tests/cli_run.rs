@@ -170,3 +170,35 @@ fn a_sequence_without_settings_is_bad_input() {
     ]);
     assert_eq!(r.status.code(), Some(2));
 }
+
+#[test]
+fn icl_living_room_follows_open3d_to_within_five_centimetres() {
+    let Some(seq) = gy_testdata::shared!("data/icl_livingroom1_micro") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(stats(&out)["lost"], 0);
+    // Open3D's reconstruction is a peer's result, not ground truth (the file says so).
+    let e = gyslam(&[
+        "eval",
+        "ape",
+        seq.join("trajectory_open3d_reconstruction.txt").to_str().unwrap(),
+        out.join("trajectory.txt").to_str().unwrap(),
+        "-a",
+        "--json",
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let ape: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert_eq!(ape["pairs"], 211);
+    let rmse = ape["rmse"].as_f64().unwrap();
+    assert!(rmse < 0.05, "ATE RMSE against Open3D {rmse} m");
+}
