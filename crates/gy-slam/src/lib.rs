@@ -10,6 +10,7 @@
 //!   keyframe as ORB-SLAM stores it, for the TUM trajectory file.
 
 pub mod frame;
+pub mod fusion;
 pub mod local_mapping;
 pub mod map;
 pub mod optimize;
@@ -17,9 +18,10 @@ pub mod rig;
 pub mod search;
 pub mod tracking;
 pub mod trajectory;
+pub mod triangulation;
 
 pub use frame::{DepthView, Frame};
-pub use local_mapping::LocalMapping;
+pub use local_mapping::{LocalMapping, LocalMappingOptions};
 pub use map::{KeyFrame, KeyFrameId, Map, MapPoint, MapPointId};
 pub use rig::Rig;
 pub use tracking::{TrackOutcome, TrackState, Tracker, TrackingParams};

@@ -1,30 +1,67 @@
 //! Local mapping (ORB-SLAM's `LocalMapping`), run after each new keyframe: fold the keyframe's
 //! observations into its points, update the covisibility graph, cull recently created points
-//! that tracking rarely finds, and cull keyframes whose points are 90% seen elsewhere.
+//! that tracking rarely finds, local bundle adjustment of the keyframe, its covisible
+//! neighbours and their points, and cull keyframes whose points are 90% seen elsewhere.
 //!
-//! Not here yet: triangulation of new points between neighbours, fusion of duplicates, and
-//! local bundle adjustment. With RGB-D every keyframe already creates its close points from
-//! depth, which is what tracking runs on meanwhile.
+//! New points come from depth when tracking makes the keyframe and from triangulation against
+//! the neighbours here (`triangulation.rs`); duplicates are fused (`fusion.rs`).
+
+use std::collections::{HashMap, HashSet};
 
 use crate::map::{KeyFrameId, Map, MapPointId};
+use crate::optimize::{BaCamera, BaObservation, BaProblem, BundleAdjuster};
 use crate::rig::Rig;
 
-/// Observations a recent point needs by its creator's second successor (ORB-SLAM: 3 for
-/// stereo and RGB-D).
+/// A recent point with at most this many observations (depth-backed ones count twice, as in
+/// ORB-SLAM) by its creator's second successor is culled; keyframe culling uses the same
+/// number (ORB-SLAM: 3 for stereo and RGB-D).
 const MIN_OBSERVATIONS: usize = 3;
 /// A keyframe is redundant when this share of its close points is seen by at least three other
 /// keyframes at the same or a finer scale.
 const REDUNDANCY: f64 = 0.9;
 
+/// Which steps local mapping runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LocalMappingOptions {
+    /// Triangulate new points against the neighbours and fuse duplicates.
+    pub triangulate: bool,
+    /// Local bundle adjustment. Off by default for now: on the static simulator sequences it
+    /// made the trajectory worse, not better (ATE 2.4-5.1 mm without, 4.5-11.8 mm with, four
+    /// sequences; docs/BENCHMARKS.md), and why is not yet understood.
+    pub bundle_adjust: bool,
+}
+
+impl Default for LocalMappingOptions {
+    fn default() -> Self {
+        LocalMappingOptions {
+            triangulate: true,
+            bundle_adjust: false,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct LocalMapping {
+    pub options: LocalMappingOptions,
     /// Points created by recent keyframes, still on probation.
     recent: Vec<MapPointId>,
     pub culled_points: usize,
     pub culled_keyframes: usize,
+    /// Observations local BA found to be wrong matches and removed.
+    pub ba_outliers: usize,
+    /// Points triangulated between keyframes, and points fused with a duplicate or a new view.
+    pub triangulated: usize,
+    pub fused: usize,
 }
 
 impl LocalMapping {
+    pub fn new(options: LocalMappingOptions) -> Self {
+        LocalMapping {
+            options,
+            ..LocalMapping::default()
+        }
+    }
+
     pub fn process(&mut self, map: &mut Map, keyframe: KeyFrameId, rig: &Rig) {
         let Some(kf) = map.keyframe(keyframe) else { return };
         let points: Vec<(usize, MapPointId)> = kf
@@ -44,6 +81,15 @@ impl LocalMapping {
         }
         map.update_covisibility(keyframe);
         self.cull_points(map, keyframe);
+        if self.options.triangulate {
+            let created = crate::triangulation::create_new_points(map, keyframe, rig);
+            self.triangulated += created.len();
+            self.recent.extend(created);
+            self.fused += crate::fusion::search_in_neighbours(map, keyframe, rig);
+        }
+        if self.options.bundle_adjust && map.keyframe_count() > 2 {
+            self.ba_outliers += local_bundle_adjustment(map, keyframe, rig);
+        }
         self.cull_keyframes(map, keyframe, rig);
     }
 
@@ -55,7 +101,7 @@ impl LocalMapping {
         for &p in &self.recent {
             let Some(mp) = map.point(p) else { continue };
             let age = current.0.saturating_sub(mp.first_keyframe.0);
-            if mp.found_ratio() < 0.25 || (age >= 2 && mp.observations.len() < MIN_OBSERVATIONS) {
+            if mp.found_ratio() < 0.25 || (age >= 2 && map.weighted_observations(p) <= MIN_OBSERVATIONS) {
                 map.erase_point(p);
                 self.culled_points += 1;
             } else if age < 3 {
@@ -85,7 +131,7 @@ impl LocalMapping {
                     continue;
                 }
                 close += 1;
-                if mp.observations.len() <= MIN_OBSERVATIONS {
+                if map.weighted_observations(p.expect("a live point")) <= MIN_OBSERVATIONS {
                     continue;
                 }
                 let level = kf.keypoints[i].level;
@@ -104,4 +150,92 @@ impl LocalMapping {
             }
         }
     }
+}
+
+/// ORB-SLAM's `LocalBundleAdjustment`: the keyframe and its covisible neighbours move, the
+/// other observers of their points are fixed (and so is the map's first keyframe); five
+/// robust iterations, then the wrong matches are set aside and ten plain iterations follow;
+/// observations still wrong afterwards are removed from the map. Returns how many.
+pub fn local_bundle_adjustment(map: &mut Map, current: KeyFrameId, rig: &Rig) -> usize {
+    let Some(kf) = map.keyframe(current) else { return 0 };
+    let mut local: Vec<KeyFrameId> = vec![current];
+    local.extend(kf.covisibility.iter().map(|&(k, _)| k));
+    let local_set: HashSet<KeyFrameId> = local.iter().copied().collect();
+    let mut points: Vec<MapPointId> = Vec::new();
+    let mut seen = HashSet::new();
+    for &k in &local {
+        if let Some(kf) = map.keyframe(k) {
+            points.extend(
+                kf.points
+                    .iter()
+                    .flatten()
+                    .filter(|&&p| map.point(p).is_some() && seen.insert(p)),
+            );
+        }
+    }
+    let mut problem = BaProblem::default();
+    let mut camera_of: HashMap<KeyFrameId, usize> = HashMap::new();
+    let mut cameras: Vec<KeyFrameId> = Vec::new();
+    let mut owners: Vec<(MapPointId, KeyFrameId)> = Vec::new();
+    for (j, &p) in points.iter().enumerate() {
+        let mp = map.point(p).expect("listed live");
+        problem.points.push(mp.position);
+        for &(k, i) in &mp.observations {
+            let Some(kf) = map.keyframe(k) else { continue };
+            let c = *camera_of.entry(k).or_insert_with(|| {
+                cameras.push(k);
+                problem.cameras.push(BaCamera {
+                    pose: kf.pose,
+                    fixed: !local_set.contains(&k) || k.0 == 0,
+                });
+                problem.cameras.len() - 1
+            });
+            let (u, v) = kf.positions[i];
+            problem.observations.push(BaObservation {
+                camera: c,
+                point: j,
+                u: u as f64,
+                v: v as f64,
+                right_u: (kf.right_u[i] >= 0.0).then_some(kf.right_u[i] as f64),
+                inv_sigma2: 1.0 / rig.level_sigma2[kf.keypoints[i].level as usize],
+            });
+            owners.push((p, k));
+        }
+    }
+    if problem.cameras.iter().all(|c| c.fixed) || problem.observations.is_empty() {
+        return 0;
+    }
+    if !problem.cameras.iter().any(|c| c.fixed) {
+        // Every observer is in the window: without an anchor the window's pose is free (a
+        // gauge freedom), and it drifts. Fix the oldest keyframe.
+        let oldest = (0..cameras.len()).min_by_key(|&c| cameras[c]).expect("cameras");
+        problem.cameras[oldest].fixed = true;
+    }
+    let n = problem.observations.len();
+    let mut ba = BundleAdjuster::new(problem, rig);
+    ba.optimise(5, &vec![true; n], true);
+    let good = |ba: &BundleAdjuster, k: usize| ba.chi2(k).is_some_and(|c| c <= ba.problem.observations[k].threshold());
+    let inliers: Vec<bool> = (0..n).map(|k| good(&ba, k)).collect();
+    ba.optimise(10, &inliers, false);
+    let wrong: Vec<usize> = (0..n).filter(|&k| !good(&ba, k)).collect();
+    for (c, &k) in cameras.iter().enumerate() {
+        if !ba.problem.cameras[c].fixed {
+            if let Some(kf) = map.keyframe_mut(k) {
+                kf.pose = ba.problem.cameras[c].pose;
+            }
+        }
+    }
+    for (j, &p) in points.iter().enumerate() {
+        if let Some(mp) = map.point_mut(p) {
+            mp.position = ba.problem.points[j];
+        }
+    }
+    for &k in &wrong {
+        let (p, kf) = owners[k];
+        map.erase_observation(p, kf);
+    }
+    for &p in &points {
+        map.update_normal_and_depth(p, rig);
+    }
+    wrong.len()
 }

@@ -95,12 +95,13 @@ impl KeyFrame {
         self.covisibility.iter().take(n).map(|&(k, _)| k)
     }
 
-    /// How many of its points are observed by at least `min_observations` keyframes.
+    /// How many of its points have at least `min_observations` (weighted as ORB-SLAM's
+    /// `TrackedMapPoints`: depth-backed observations count twice).
     pub fn tracked_points(&self, map: &Map, min_observations: usize) -> usize {
         self.points
             .iter()
             .flatten()
-            .filter(|&&p| map.point(p).is_some_and(|mp| mp.observations.len() >= min_observations))
+            .filter(|&&p| map.weighted_observations(p) >= min_observations)
             .count()
     }
 }
@@ -186,6 +187,20 @@ impl Map {
         id
     }
 
+    /// ORB-SLAM's `Observations()`: a depth-backed (stereo) observation counts twice.
+    pub fn weighted_observations(&self, point: MapPointId) -> usize {
+        self.point(point).map_or(0, |mp| {
+            mp.observations
+                .iter()
+                .map(|&(k, i)| match self.keyframe(k) {
+                    Some(kf) if kf.right_u[i] >= 0.0 => 2,
+                    Some(_) => 1,
+                    None => 0,
+                })
+                .sum()
+        })
+    }
+
     /// Record that keypoint `index` of `keyframe` observes `point`.
     pub fn add_observation(&mut self, point: MapPointId, keyframe: KeyFrameId, index: usize) {
         let Some(kf) = self.keyframes.get_mut(keyframe.0 as usize).and_then(Option::as_mut) else {
@@ -199,6 +214,57 @@ impl Map {
         }
         kf.points[index] = Some(point);
         mp.observations.push((keyframe, index));
+    }
+
+    /// Remove one observation (a wrong match); a point left with no observer goes too.
+    pub fn erase_observation(&mut self, point: MapPointId, keyframe: KeyFrameId) {
+        let Some(mp) = self.point_mut(point) else { return };
+        let Some(at) = mp.observations.iter().position(|&(k, _)| k == keyframe) else {
+            return;
+        };
+        let (_, index) = mp.observations.remove(at);
+        let empty = mp.observations.is_empty();
+        if mp.reference == keyframe {
+            if let Some(&(k, _)) = mp.observations.first() {
+                mp.reference = k;
+            }
+        }
+        if let Some(kf) = self.keyframe_mut(keyframe) {
+            if kf.points[index] == Some(point) {
+                kf.points[index] = None;
+            }
+        }
+        if empty {
+            self.erase_point(point);
+        }
+    }
+
+    /// Merge `old` into `keep`: every observation of `old` by a keyframe that does not see
+    /// `keep` yet moves to `keep`; then `old` is erased.
+    pub fn replace_point(&mut self, old: MapPointId, keep: MapPointId) {
+        if old == keep || self.point(keep).is_none() {
+            return;
+        }
+        let Some(observations) = self.point(old).map(|m| m.observations.clone()) else {
+            return;
+        };
+        let (visible, found) = self.point(old).map_or((0, 0), |m| (m.visible, m.found));
+        for (k, i) in observations {
+            let sees_keep = self
+                .point(keep)
+                .is_some_and(|m| m.observations.iter().any(|&(o, _)| o == k));
+            if let Some(kf) = self.keyframe_mut(k) {
+                kf.points[i] = None;
+            }
+            if !sees_keep {
+                self.add_observation(keep, k, i);
+            }
+        }
+        if let Some(m) = self.point_mut(keep) {
+            m.visible += visible;
+            m.found += found;
+        }
+        self.erase_point(old);
     }
 
     /// Remove a point and every keyframe's reference to it.

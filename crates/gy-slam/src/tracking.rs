@@ -177,7 +177,7 @@ impl Tracker {
             };
         }
         self.map = Map::default();
-        self.local_mapping = LocalMapping::default();
+        self.local_mapping = LocalMapping::new(self.local_mapping.options);
         self.maps += 1;
         let pose = self.last_good_pose.unwrap_or_else(Se3::identity);
         frame.pose = Some(pose);

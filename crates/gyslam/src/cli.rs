@@ -416,6 +416,10 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// Run local bundle adjustment after each keyframe (off by default: it measured worse on
+    /// the simulator's static sequences, see docs/BENCHMARKS.md).
+    #[arg(long)]
+    pub local_ba: bool,
 }
 
 #[derive(Debug, Args)]

@@ -59,7 +59,7 @@ fn a_static_sequence_is_tracked_to_under_a_centimetre() {
         );
     }
     let trajectory = std::fs::read_to_string(out.join("trajectory.txt")).unwrap();
-    assert_eq!(trajectory.lines().count(), 120);
+    assert_eq!(trajectory.lines().filter(|l| !l.starts_with('#')).count(), 120);
     assert!(
         std::fs::read_to_string(out.join("keyframes.txt"))
             .unwrap()

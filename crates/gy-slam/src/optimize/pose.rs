@@ -75,7 +75,7 @@ fn cost(obs: &[PoseObservation], inliers: &[bool], pose: &Se3, rig: &Rig, robust
         .sum()
 }
 
-fn retract(pose: &Se3, d: &Vector6<f64>) -> Se3 {
+pub(super) fn retract(pose: &Se3, d: &Vector6<f64>) -> Se3 {
     let step = Se3::from_parts(
         Translation3::new(d[3], d[4], d[5]),
         UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2])),

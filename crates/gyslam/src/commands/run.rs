@@ -182,6 +182,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         settings.orb.n_levels as usize,
     );
     let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps));
+    tracker.local_mapping.options.bundle_adjust = args.local_ba;
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
 

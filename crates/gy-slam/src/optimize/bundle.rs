@@ -1,0 +1,379 @@
+//! Bundle adjustment of keyframe poses and map points: sparse Levenberg–Marquardt whose normal
+//! equations are reduced to the poses by the Schur complement (points are eliminated block by
+//! block, 3x3 each), as g2o's BlockSolver does for ORB-SLAM's local BA. The reduced system is
+//! dense (6 x poses, at most a few hundred unknowns in a local window) and solved by Cholesky.
+//!
+//! Written by hand: the Rust solvers measured or considered (argmin: no sparse Schur; factrs /
+//! tiny-solver: young, generic residual machinery at a far higher cost per edge) do not offer
+//! the fixed-structure reprojection BA that this needs, and the whole solver is ~200 lines.
+
+use std::collections::HashMap;
+
+use gy_geom::{Se3, Vec3};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x6, Matrix6, Matrix6x3, Vector3, Vector6};
+
+use super::pose::retract;
+use super::reprojection::{huber_weight, point_jacobian_pose, project_stereo, CHI2_MONO, CHI2_STEREO};
+use crate::rig::Rig;
+
+#[derive(Debug, Clone, Copy)]
+pub struct BaCamera {
+    /// World-to-camera.
+    pub pose: Se3,
+    /// Fixed cameras anchor the gauge: they constrain points but do not move.
+    pub fixed: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct BaObservation {
+    pub camera: usize,
+    pub point: usize,
+    pub u: f64,
+    pub v: f64,
+    /// For depth-backed keypoints: the virtual right coordinate.
+    pub right_u: Option<f64>,
+    pub inv_sigma2: f64,
+}
+
+impl BaObservation {
+    pub fn threshold(&self) -> f64 {
+        if self.right_u.is_some() {
+            CHI2_STEREO
+        } else {
+            CHI2_MONO
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct BaProblem {
+    pub cameras: Vec<BaCamera>,
+    pub points: Vec<Vec3>,
+    pub observations: Vec<BaObservation>,
+}
+
+/// Residual, information-weighted chi-square and Jacobians (pose, point) of one observation.
+type Linearised = (Vector3<f64>, f64, Matrix3x6<f64>, Matrix3<f64>);
+
+impl BaProblem {
+    fn linearise(&self, o: &BaObservation, pose: &Se3, point: &Vec3, rig: &Rig) -> Option<Linearised> {
+        let pc = pose.transform_point(&(*point).into()).coords;
+        let (pred, jp) = project_stereo(&pc, rig)?;
+        let mut e = Vector3::new(o.u, o.v, o.right_u.unwrap_or(0.0)) - pred;
+        let mut j_pose = -(jp * point_jacobian_pose(&pc));
+        let mut j_point = -(jp * pose.rotation.to_rotation_matrix().matrix());
+        if o.right_u.is_none() {
+            e.z = 0.0;
+            j_pose.row_mut(2).fill(0.0);
+            j_point.row_mut(2).fill(0.0);
+        }
+        Some((e, e.norm_squared() * o.inv_sigma2, j_pose, j_point))
+    }
+}
+
+/// A problem bound to its camera model.
+pub struct BundleAdjuster<'a> {
+    pub problem: BaProblem,
+    rig: &'a Rig,
+}
+
+impl<'a> BundleAdjuster<'a> {
+    pub fn new(problem: BaProblem, rig: &'a Rig) -> Self {
+        BundleAdjuster { problem, rig }
+    }
+
+    /// Chi-square of observation `k` at the current estimates (`None`: behind the camera).
+    pub fn chi2(&self, k: usize) -> Option<f64> {
+        let o = &self.problem.observations[k];
+        self.problem
+            .linearise(
+                o,
+                &self.problem.cameras[o.camera].pose,
+                &self.problem.points[o.point],
+                self.rig,
+            )
+            .map(|l| l.1)
+    }
+
+    fn cost(&self, cameras: &[BaCamera], points: &[Vec3], active: &[bool], robust: bool) -> f64 {
+        let mut total = 0.0;
+        for (o, _) in self.problem.observations.iter().zip(active).filter(|(_, &a)| a) {
+            match self
+                .problem
+                .linearise(o, &cameras[o.camera].pose, &points[o.point], self.rig)
+            {
+                Some((_, chi2, ..)) => {
+                    let d2 = o.threshold();
+                    total += if robust && chi2 > d2 {
+                        2.0 * (d2 * chi2).sqrt() - d2
+                    } else {
+                        chi2
+                    };
+                }
+                None => total += 1e6,
+            }
+        }
+        total
+    }
+
+    /// Run up to `iterations` Levenberg–Marquardt steps over the `active` observations; returns
+    /// the final cost.
+    pub fn optimise(&mut self, iterations: usize, active: &[bool], robust: bool) -> f64 {
+        let free: Vec<usize> = (0..self.problem.cameras.len())
+            .filter(|&c| !self.problem.cameras[c].fixed)
+            .collect();
+        let slot: HashMap<usize, usize> = free.iter().enumerate().map(|(s, &c)| (c, s)).collect();
+        let (np, nl) = (free.len(), self.problem.points.len());
+        let mut current = self.cost(&self.problem.cameras, &self.problem.points, active, robust);
+        let mut lambda = 1e-4;
+        for _ in 0..iterations {
+            // Normal equations, block by block.
+            let mut hpp = vec![Matrix6::<f64>::zeros(); np];
+            let mut bp = vec![Vector6::<f64>::zeros(); np];
+            let mut hll = vec![Matrix3::<f64>::zeros(); nl];
+            let mut bl = vec![Vector3::<f64>::zeros(); nl];
+            // (observation, pose slot) -> Hpl block, for the observations of free cameras.
+            let mut hpl: Vec<Option<(usize, Matrix6x3<f64>)>> = vec![None; self.problem.observations.len()];
+            for (k, o) in self.problem.observations.iter().enumerate() {
+                if !active[k] {
+                    continue;
+                }
+                let cam = &self.problem.cameras[o.camera];
+                let Some((e, chi2, jc, jl)) =
+                    self.problem
+                        .linearise(o, &cam.pose, &self.problem.points[o.point], self.rig)
+                else {
+                    continue;
+                };
+                let w = if robust { huber_weight(chi2, o.threshold()) } else { 1.0 } * o.inv_sigma2;
+                hll[o.point] += jl.transpose() * jl * w;
+                bl[o.point] -= jl.transpose() * e * w;
+                if let Some(&s) = slot.get(&o.camera) {
+                    hpp[s] += jc.transpose() * jc * w;
+                    bp[s] -= jc.transpose() * e * w;
+                    hpl[k] = Some((s, jc.transpose() * jl * w));
+                }
+            }
+            // Observations of each point by free cameras.
+            let mut by_point: Vec<Vec<usize>> = vec![Vec::new(); nl];
+            for (k, h) in hpl.iter().enumerate() {
+                if h.is_some() {
+                    by_point[self.problem.observations[k].point].push(k);
+                }
+            }
+            let mut accepted = false;
+            for _ in 0..10 {
+                let damp3 = |m: &Matrix3<f64>| {
+                    let mut d = *m;
+                    for i in 0..3 {
+                        d[(i, i)] += lambda * m[(i, i)].max(1e-6);
+                    }
+                    d
+                };
+                let hll_inv: Vec<Option<Matrix3<f64>>> = hll.iter().map(|m| damp3(m).try_inverse()).collect();
+                let mut s = DMatrix::<f64>::zeros(6 * np, 6 * np);
+                let mut rhs = DVector::<f64>::zeros(6 * np);
+                for (i, (h, b)) in hpp.iter().zip(&bp).enumerate() {
+                    let mut d = *h;
+                    for j in 0..6 {
+                        d[(j, j)] += lambda * h[(j, j)].max(1e-6);
+                    }
+                    s.view_mut((6 * i, 6 * i), (6, 6)).copy_from(&d);
+                    rhs.rows_mut(6 * i, 6).copy_from(b);
+                }
+                for (l, obs) in by_point.iter().enumerate() {
+                    let Some(inv) = hll_inv[l] else { continue };
+                    for &a in obs {
+                        let (sa, wa) = hpl[a].expect("listed");
+                        let wa_inv = wa * inv;
+                        let r = wa_inv * bl[l];
+                        let mut seg = rhs.rows_mut(6 * sa, 6);
+                        seg -= r;
+                        for &b in obs {
+                            let (sb, wb) = hpl[b].expect("listed");
+                            let block = wa_inv * wb.transpose();
+                            let mut view = s.view_mut((6 * sa, 6 * sb), (6, 6));
+                            view -= block;
+                        }
+                    }
+                }
+                let dp = if np > 0 {
+                    match s.clone().cholesky() {
+                        Some(c) => c.solve(&rhs),
+                        None => {
+                            lambda *= 10.0;
+                            continue;
+                        }
+                    }
+                } else {
+                    DVector::zeros(0)
+                };
+                // Back-substitution for the points.
+                let mut points = self.problem.points.clone();
+                for (l, p) in points.iter_mut().enumerate() {
+                    let Some(inv) = hll_inv[l] else { continue };
+                    let mut r = bl[l];
+                    for &k in &by_point[l] {
+                        let (s_, w) = hpl[k].expect("listed");
+                        r -= w.transpose() * dp.rows(6 * s_, 6);
+                    }
+                    *p += inv * r;
+                }
+                let mut cameras = self.problem.cameras.clone();
+                for (s_, &c) in free.iter().enumerate() {
+                    let d = Vector6::from_iterator(dp.rows(6 * s_, 6).iter().copied());
+                    cameras[c].pose = retract(&cameras[c].pose, &d);
+                }
+                let candidate = self.cost(&cameras, &points, active, robust);
+                if candidate < current {
+                    self.problem.cameras = cameras;
+                    self.problem.points = points;
+                    current = candidate;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    accepted = true;
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        current
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gy_geom::PinholeCamera;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    fn rig() -> Rig {
+        let camera = PinholeCamera {
+            fx: 535.4,
+            fy: 539.2,
+            cx: 320.1,
+            cy: 247.6,
+            width: 640,
+            height: 480,
+            distortion: Default::default(),
+        };
+        Rig::new(camera, 40.0, 40.0, 1.2, 8)
+    }
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
+    /// Five cameras sliding sideways in front of a wall of points: the analytic optimum is the
+    /// truth (noise-free observations), so BA must return to it from perturbed estimates.
+    #[test]
+    fn returns_to_the_true_poses_and_points_and_flags_outliers() {
+        let rig = rig();
+        let mut rng = Rng(7);
+        let truth_cams: Vec<Se3> = (0..5)
+            .map(|i| {
+                let twc = Se3::from_parts(
+                    Translation3::new(0.15 * i as f64, 0.02 * i as f64, 0.0),
+                    UnitQuaternion::from_euler_angles(0.0, 0.03 * i as f64, 0.0),
+                );
+                twc.inverse()
+            })
+            .collect();
+        let truth_points: Vec<Vec3> = (0..300)
+            .map(|_| Vec3::new(rng.next() * 3.0 + 0.3, rng.next() * 2.0, 2.0 + rng.next() * 3.0))
+            .collect();
+        let mut problem = BaProblem::default();
+        for (i, &pose) in truth_cams.iter().enumerate() {
+            problem.cameras.push(BaCamera { pose, fixed: i == 0 });
+        }
+        let mut outlier = Vec::new();
+        for (j, p) in truth_points.iter().enumerate() {
+            let seen_by = |pose: &Se3| {
+                let pc = pose.transform_point(&(*p).into()).coords;
+                rig.project(&pc).is_some_and(|(u, v)| rig.in_image(u, v))
+            };
+            // One wrong match on some points that all five cameras see (with fewer observers a
+            // wrong one cannot be told from the right ones).
+            let corrupt = truth_cams.iter().all(seen_by) && j % 7 == 0;
+            for (i, pose) in truth_cams.iter().enumerate() {
+                let pc = pose.transform_point(&(*p).into()).coords;
+                let Some((mut u, mut v)) = rig.project(&pc) else {
+                    continue;
+                };
+                if !rig.in_image(u, v) {
+                    continue;
+                }
+                let bad = corrupt && i == j % 5;
+                if bad {
+                    u += 40.0;
+                    v -= 35.0;
+                }
+                let right_u = (j % 2 == 0).then(|| u - rig.bf / pc.z);
+                problem.observations.push(BaObservation {
+                    camera: i,
+                    point: j,
+                    u,
+                    v,
+                    right_u,
+                    inv_sigma2: 1.0,
+                });
+                outlier.push(bad);
+            }
+        }
+        // Perturb everything but the fixed camera.
+        for c in problem.cameras.iter_mut().skip(1) {
+            let d = Vector6::new(
+                rng.next() * 0.01,
+                rng.next() * 0.01,
+                rng.next() * 0.01,
+                rng.next() * 0.02,
+                rng.next() * 0.02,
+                rng.next() * 0.02,
+            );
+            c.pose = retract(&c.pose, &d);
+        }
+        problem.points = truth_points.clone();
+        for p in problem.points.iter_mut() {
+            *p += Vec3::new(rng.next(), rng.next(), rng.next()) * 0.02;
+        }
+        let n = problem.observations.len();
+        let mut ba = BundleAdjuster::new(problem, &rig);
+        let all = vec![true; n];
+        let before = ba.cost(&ba.problem.cameras, &ba.problem.points, &all, true);
+        ba.optimise(10, &all, true);
+        // ORB-SLAM's schedule: classify, then optimise the inliers without the robust kernel.
+        let active: Vec<bool> = (0..n)
+            .map(|k| ba.chi2(k).is_some_and(|c| c <= ba.problem.observations[k].threshold()))
+            .collect();
+        assert!(
+            outlier.iter().filter(|&&b| b).count() >= 10,
+            "the test has wrong matches"
+        );
+        for (k, (&a, &bad)) in active.iter().zip(&outlier).enumerate() {
+            assert_eq!(a, !bad, "observation {k}");
+        }
+        let after = ba.optimise(10, &active, false);
+        assert!(after < 1e-6 * before.max(1.0), "cost {before} -> {after}");
+        for (est, truth) in ba.problem.cameras.iter().zip(&truth_cams) {
+            let dt = (est.pose.translation.vector - truth.translation.vector).norm();
+            let dr = est.pose.rotation.angle_to(&truth.rotation);
+            assert!(dt < 1e-5 && dr < 1e-6, "camera off by {dt} m, {dr} rad");
+        }
+        for (j, (est, truth)) in ba.problem.points.iter().zip(&truth_points).enumerate() {
+            // A point seen once without depth may slide along its ray: skip those.
+            let obs: Vec<&BaObservation> = ba.problem.observations.iter().filter(|o| o.point == j).collect();
+            if obs.len() >= 2 || obs.iter().any(|o| o.right_u.is_some()) {
+                assert!((est - truth).norm() < 1e-4, "point {j} off by {}", (est - truth).norm());
+            }
+        }
+    }
+}
