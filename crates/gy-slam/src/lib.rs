@@ -14,6 +14,7 @@ pub mod fusion;
 pub mod local_mapping;
 pub mod map;
 pub mod optimize;
+pub mod relocalisation;
 pub mod rig;
 pub mod search;
 pub mod tracking;

@@ -202,3 +202,68 @@ fn icl_living_room_follows_open3d_to_within_five_centimetres() {
     let rmse = ape["rmse"].as_f64().unwrap();
     assert!(rmse < 0.05, "ATE RMSE against Open3D {rmse} m");
 }
+
+#[test]
+fn after_black_frames_tracking_relocalises_in_the_same_map() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate(&seq, "xyz", 150);
+    let rgb: Vec<String> = std::fs::read_to_string(seq.join("rgb.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect();
+    // Half a second of black frames (lens covered): tracking is lost, then must come back by
+    // relocalisation (well inside the one second after which a new map would start).
+    for name in &rgb[70..85] {
+        image::RgbImage::new(640, 480).save(seq.join(name)).unwrap();
+    }
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&out);
+    assert_eq!(s["maps"], 1, "{s}");
+    assert_eq!(s["lost"], 15, "{s}");
+    assert_eq!(s["tracked"], 135, "{s}");
+    let e = gyslam(&[
+        "eval",
+        "ape",
+        seq.join("groundtruth.txt").to_str().unwrap(),
+        out.join("trajectory.txt").to_str().unwrap(),
+        "-a",
+        "--json",
+    ]);
+    let ape: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert!(ape["rmse"].as_f64().unwrap() < 0.01, "{ape}");
+}
+
+#[test]
+fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate(&seq, "xyz", 20);
+    // DepthMapFactor 1 instead of 5000: every depth is 5000 times too large.
+    let settings = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+    let wrong = settings.replace("RGBD.DepthMapFactor: 5000.0", "RGBD.DepthMapFactor: 1.0");
+    assert_ne!(settings, wrong, "the settings name the depth factor");
+    std::fs::write(seq.join("settings.yaml"), wrong).unwrap();
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(stderr.contains("DepthMapFactor"), "{stderr}");
+    let s = stats(&out);
+    assert_eq!(s["implausible_depth"], 20, "{s}");
+    assert_eq!(s["frames"], 20);
+}

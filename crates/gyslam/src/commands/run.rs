@@ -18,6 +18,24 @@ use crate::exit::BadInput;
 
 /// Frames decoded and extracted ahead of the tracker.
 const PREFETCH: usize = 4;
+/// A median depth beyond this (metres) means a wrong depth factor, not an indoor scene.
+const MAX_PLAUSIBLE_DEPTH: f32 = 20.0;
+
+/// Whether a depth map's median valid reading is implausible for an RGB-D camera.
+fn implausible(depth: &[f32]) -> bool {
+    let mut valid: Vec<f32> = depth
+        .iter()
+        .copied()
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .step_by(16)
+        .collect();
+    if valid.is_empty() {
+        return false;
+    }
+    let mid = valid.len() / 2;
+    let (_, median, _) = valid.select_nth_unstable_by(mid, f32::total_cmp);
+    *median > MAX_PLAUSIBLE_DEPTH
+}
 
 /// The settings for a sequence: the given file or preset, else DIR/settings.yaml, else the
 /// TUM preset its folder name implies.
@@ -123,6 +141,8 @@ pub struct Stats {
     tracked: usize,
     lost: usize,
     skipped: usize,
+    /// Frames whose median depth was implausible (a wrong DepthMapFactor, most likely).
+    implausible_depth: usize,
     maps: usize,
     keyframes: usize,
     map_points: usize,
@@ -194,6 +214,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     );
     let (mut load_ms, mut orb_ms, mut track_ms, mut total_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut tracked, mut lost, mut skipped) = (0, 0, 0);
+    let mut implausible_depth = 0;
+    let depth_factor = settings.depth_map_factor;
     let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
         load_ms.push(p.load_ms);
         orb_ms.push(p.orb_ms);
@@ -203,6 +225,17 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 skipped += 1;
             }
             Ok((features, depth, (w, h))) => {
+                if implausible(&depth) {
+                    if implausible_depth == 0 {
+                        bar.suspend(|| {
+                            eprintln!(
+                                "warning: frame {}: median depth beyond {MAX_PLAUSIBLE_DEPTH} m; is DepthMapFactor ({depth_factor}) right? (TUM: 5000)",
+                                p.index
+                            )
+                        });
+                    }
+                    implausible_depth += 1;
+                }
                 let start = Instant::now();
                 let view = DepthView {
                     width: w,
@@ -259,6 +292,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         tracked,
         lost,
         skipped,
+        implausible_depth,
         maps: tracker.maps,
         keyframes: tracker.map.keyframe_count(),
         map_points: tracker.map.point_count(),
