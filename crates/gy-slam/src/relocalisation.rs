@@ -39,8 +39,11 @@ impl Lcg {
     }
 }
 
-/// Matches of the frame with a keyframe's map points: `(frame keypoint, point)`.
-fn matches_with(frame: &Frame, map: &Map, keyframe: KeyFrameId) -> Vec<(usize, MapPointId)> {
+/// Matches of a frame with map points: `(frame keypoint, point)`.
+type Matches = Vec<(usize, MapPointId)>;
+
+/// Matches of the frame with a keyframe's map points.
+fn matches_with(frame: &Frame, map: &Map, keyframe: KeyFrameId) -> Matches {
     let Some(kf) = map.keyframe(keyframe) else {
         return Vec::new();
     };
@@ -81,7 +84,7 @@ fn observation(frame: &Frame, i: usize, point: Vec3, rig: &Rig) -> PoseObservati
 
 /// Try to place `frame` in `map`. On success the frame has its pose and its inlier matches.
 pub fn relocalise(frame: &mut Frame, map: &Map, rig: &Rig) -> bool {
-    let mut ranked: Vec<(usize, KeyFrameId, Vec<(usize, MapPointId)>)> = map
+    let mut ranked: Vec<(usize, KeyFrameId, Matches)> = map
         .keyframes()
         .map(|kf| {
             let m = matches_with(frame, map, kf.id);
