@@ -108,6 +108,8 @@ impl KeyFrame {
 
 #[derive(Debug, Clone, Default)]
 pub struct Map {
+    /// Which map of the run this is (0, 1, ... as tracking starts new ones).
+    pub epoch: usize,
     keyframes: Vec<Option<KeyFrame>>,
     points: Vec<Option<MapPoint>>,
     live_keyframes: usize,
@@ -115,6 +117,14 @@ pub struct Map {
 }
 
 impl Map {
+    /// An empty map, the run's `epoch`-th.
+    pub fn new(epoch: usize) -> Map {
+        Map {
+            epoch,
+            ..Map::default()
+        }
+    }
+
     pub fn keyframe(&self, id: KeyFrameId) -> Option<&KeyFrame> {
         self.keyframes.get(id.0 as usize).and_then(Option::as_ref)
     }

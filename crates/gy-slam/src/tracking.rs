@@ -9,8 +9,11 @@ use std::collections::{HashMap, HashSet};
 use gy_geom::Se3;
 
 use crate::frame::Frame;
-use crate::local_mapping::LocalMapping;
+use std::sync::{Arc, RwLock};
+
+use crate::local_mapping::LocalMappingOptions;
 use crate::map::{KeyFrame, KeyFrameId, Map, MapPointId};
+use crate::mapper::{Mapper, MappingStats, SharedMap};
 use crate::optimize::{optimize_pose, PoseObservation};
 use crate::rig::Rig;
 use crate::search::{predict_in_view, search_from_last_frame, search_keyframe, search_local_points};
@@ -66,8 +69,8 @@ pub struct TrackOutcome {
 pub struct Tracker {
     pub rig: Rig,
     pub params: TrackingParams,
-    pub map: Map,
-    pub local_mapping: LocalMapping,
+    map: SharedMap,
+    mapper: Mapper,
     /// Maps started so far (the active one included).
     pub maps: usize,
     state: TrackState,
@@ -85,12 +88,20 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    pub fn new(rig: Rig, params: TrackingParams) -> Tracker {
+    /// A tracker whose local mapping runs in line (`threaded == false`: one thread,
+    /// bit-reproducible) or in its own thread.
+    pub fn new(rig: Rig, params: TrackingParams, options: LocalMappingOptions, threaded: bool) -> Tracker {
+        let map: SharedMap = Arc::new(RwLock::new(Map::default()));
+        let mapper = if threaded {
+            Mapper::thread(options, Arc::clone(&map), rig.clone())
+        } else {
+            Mapper::inline(options)
+        };
         Tracker {
             rig,
             params,
-            map: Map::default(),
-            local_mapping: LocalMapping::default(),
+            map,
+            mapper,
             maps: 0,
             state: TrackState::NotInitialised,
             last_frame: None,
@@ -109,12 +120,28 @@ impl Tracker {
         self.state
     }
 
-    pub fn track(&mut self, mut frame: Frame) -> TrackOutcome {
+    /// The active map (read access; tracking and local mapping take it for writing).
+    pub fn map(&self) -> std::sync::RwLockReadGuard<'_, Map> {
+        self.map.read().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Stop local mapping after what it has queued; its counters.
+    pub fn finish(&mut self) -> MappingStats {
+        self.mapper.finish()
+    }
+
+    pub fn track(&mut self, frame: Frame) -> TrackOutcome {
+        let shared = Arc::clone(&self.map);
+        let mut map = shared.write().unwrap_or_else(|poisoned| poisoned.into_inner());
+        self.track_with(&mut map, frame)
+    }
+
+    fn track_with(&mut self, map: &mut Map, mut frame: Frame) -> TrackOutcome {
         let map_index = self.maps.saturating_sub(1);
         if self.state == TrackState::NotInitialised {
-            return self.initialise(frame);
+            return self.initialise(map, frame);
         }
-        let tracked = self.track_frame(&mut frame);
+        let tracked = self.track_frame(map, &mut frame);
         let mut new_keyframe = None;
         if tracked {
             if let Some(last) = &self.last_frame {
@@ -127,8 +154,8 @@ impl Tracker {
             }
             self.state = TrackState::Ok;
             self.last_good_pose = frame.pose;
-            if self.need_new_keyframe(&frame) {
-                new_keyframe = Some(self.create_keyframe(&mut frame));
+            if self.need_new_keyframe(map, &frame) {
+                new_keyframe = Some(self.create_keyframe(map, &mut frame));
             }
             // Outliers found by the optimiser do not carry to the next frame.
             for i in 0..frame.len() {
@@ -145,7 +172,7 @@ impl Tracker {
             self.state = TrackState::Lost(since);
             if frame.id - since >= self.params.lost_frames_before_new_map {
                 // Give up on this map and go on in a new one, seeded at the last good pose.
-                return self.initialise(frame);
+                return self.initialise(map, frame);
             }
         }
         let outcome = TrackOutcome {
@@ -163,7 +190,7 @@ impl Tracker {
     }
 
     /// Start a map from a frame with enough depth: every keypoint with depth becomes a point.
-    fn initialise(&mut self, mut frame: Frame) -> TrackOutcome {
+    fn initialise(&mut self, map: &mut Map, mut frame: Frame) -> TrackOutcome {
         let with_depth = frame.depth.iter().filter(|&&d| d > 0.0).count();
         let map_index = self.maps.saturating_sub(1);
         if frame.len() < self.params.min_init_keypoints || with_depth < 50 {
@@ -176,20 +203,19 @@ impl Tracker {
                 state: self.state,
             };
         }
-        self.map = Map::default();
-        self.local_mapping = LocalMapping::new(self.local_mapping.options);
+        *map = Map::new(self.maps);
         self.maps += 1;
         let pose = self.last_good_pose.unwrap_or_else(Se3::identity);
         frame.pose = Some(pose);
-        let id = self.map.next_keyframe_id();
-        self.map.add_keyframe(KeyFrame::from_frame(id, &frame, pose));
+        let id = map.next_keyframe_id();
+        map.add_keyframe(KeyFrame::from_frame(id, &frame, pose));
         for i in 0..frame.len() {
             if let Some(x) = frame.unproject(i, &pose, &self.rig) {
-                let p = self.map.add_point(x, id, i, &self.rig);
+                let p = map.add_point(x, id, i, &self.rig);
                 frame.points[i] = Some(p);
             }
         }
-        self.local_mapping.process(&mut self.map, id, &self.rig);
+        self.mapper.keyframe(map, id, &self.rig);
         self.reference = Some(id);
         self.last_keyframe_frame = frame.id;
         self.velocity = None;
@@ -212,65 +238,59 @@ impl Tracker {
 
     /// First pose (motion model, else reference keyframe, else recent keyframes when lost), then
     /// the local map. Leaves the pose and matches in `frame`.
-    fn track_frame(&mut self, frame: &mut Frame) -> bool {
+    fn track_frame(&mut self, map: &mut Map, frame: &mut Frame) -> bool {
         let lost = matches!(self.state, TrackState::Lost(_));
-        let mut ok = !lost && self.velocity.is_some() && self.track_motion_model(frame);
+        let mut ok = !lost && self.velocity.is_some() && self.track_motion_model(map, frame);
         if !ok && !lost {
-            ok = self.track_reference_keyframe(frame, self.reference);
+            ok = self.track_reference_keyframe(map, frame, self.reference);
         }
         if !ok && lost {
-            ok = self.recover(frame);
+            ok = self.recover(map, frame);
             if ok {
                 self.last_relocalisation_frame = frame.id;
             }
         }
-        ok && self.track_local_map(frame)
+        ok && self.track_local_map(map, frame)
     }
 
-    fn track_motion_model(&mut self, frame: &mut Frame) -> bool {
+    fn track_motion_model(&mut self, map: &mut Map, frame: &mut Frame) -> bool {
         let Some(last) = &self.last_frame else { return false };
         let Some(last_pose) = last.pose else { return false };
         let predicted = self.velocity.expect("checked by the caller") * last_pose;
         frame.pose = Some(predicted);
         frame.points.fill(None);
         let th = self.params.motion_window;
-        let mut n = search_from_last_frame(frame, last, &predicted, th, &self.map, &self.rig);
+        let mut n = search_from_last_frame(frame, last, &predicted, th, map, &self.rig);
         if n < 20 {
             frame.points.fill(None);
-            n = search_from_last_frame(frame, last, &predicted, 2.0 * th, &self.map, &self.rig);
+            n = search_from_last_frame(frame, last, &predicted, 2.0 * th, map, &self.rig);
         }
-        n >= 20 && self.optimise_and_discard(frame, &predicted) >= 10
+        n >= 20 && self.optimise_and_discard(map, frame, &predicted) >= 10
     }
 
-    fn track_reference_keyframe(&mut self, frame: &mut Frame, keyframe: Option<KeyFrameId>) -> bool {
-        let Some(kf) = keyframe.and_then(|k| self.map.keyframe(k)) else {
+    fn track_reference_keyframe(&mut self, map: &mut Map, frame: &mut Frame, keyframe: Option<KeyFrameId>) -> bool {
+        let Some(kf) = keyframe.and_then(|k| map.keyframe(k)) else {
             return false;
         };
         frame.points.fill(None);
-        let n = search_keyframe(frame, kf, &self.map);
+        let n = search_keyframe(frame, kf, map);
         if n < 15 {
             return false;
         }
         let start = self.last_frame.as_ref().and_then(|f| f.pose).unwrap_or(kf.pose);
-        self.optimise_and_discard(frame, &start) >= 10
+        self.optimise_and_discard(map, frame, &start) >= 10
     }
 
-    /// Lost: try the last reference keyframe and its covisible neighbours.
-    fn recover(&mut self, frame: &mut Frame) -> bool {
-        let Some(reference) = self.reference else { return false };
-        let mut candidates = vec![reference];
-        if let Some(kf) = self.map.keyframe(reference) {
-            candidates.extend(kf.best_covisible(5));
-        }
-        candidates
-            .into_iter()
-            .any(|k| self.track_reference_keyframe(frame, Some(k)))
+    /// Lost: relocalise against the whole map (candidate keyframes, RANSAC, pose
+    /// optimisation); the local map tracking that follows confirms it.
+    fn recover(&mut self, map: &mut Map, frame: &mut Frame) -> bool {
+        crate::relocalisation::relocalise(frame, map, &self.rig)
     }
 
     /// Optimise from `start`; drop the outliers' matches. Returns the inliers that are map
     /// points with observers.
-    fn optimise_and_discard(&mut self, frame: &mut Frame, start: &Se3) -> usize {
-        let (indices, observations) = self.observations(frame);
+    fn optimise_and_discard(&mut self, map: &mut Map, frame: &mut Frame, start: &Se3) -> usize {
+        let (indices, observations) = self.observations(map, frame);
         let result = optimize_pose(start, &observations, &self.rig);
         frame.pose = Some(result.pose);
         frame.outlier.fill(false);
@@ -278,7 +298,7 @@ impl Tracker {
         for (&i, &inlier) in indices.iter().zip(&result.inliers) {
             if inlier {
                 good += frame.points[i]
-                    .and_then(|p| self.map.point(p))
+                    .and_then(|p| map.point(p))
                     .is_some_and(|mp| !mp.observations.is_empty()) as usize;
             } else {
                 frame.points[i] = None;
@@ -288,11 +308,11 @@ impl Tracker {
     }
 
     /// The frame's matches as pose-optimiser observations, with their keypoint indices.
-    fn observations(&self, frame: &Frame) -> (Vec<usize>, Vec<PoseObservation>) {
+    fn observations(&self, map: &Map, frame: &Frame) -> (Vec<usize>, Vec<PoseObservation>) {
         let mut indices = Vec::new();
         let mut observations = Vec::new();
         for (i, p) in frame.points.iter().enumerate() {
-            let Some(mp) = p.and_then(|p| self.map.point(p)) else {
+            let Some(mp) = p.and_then(|p| map.point(p)) else {
                 continue;
             };
             let (u, v) = frame.positions[i];
@@ -311,13 +331,13 @@ impl Tracker {
 
     /// Local keyframes (observers of the frame's points, their best covisible neighbours and
     /// parents), local points, search them by projection, optimise again.
-    fn track_local_map(&mut self, frame: &mut Frame) -> bool {
-        self.update_local_keyframes(frame);
-        self.update_local_points();
+    fn track_local_map(&mut self, map: &mut Map, frame: &mut Frame) -> bool {
+        self.update_local_keyframes(map, frame);
+        self.update_local_points(map);
         let pose = frame.pose.expect("a first pose");
         let matched: HashSet<MapPointId> = frame.points.iter().flatten().copied().collect();
         for &p in &matched {
-            if let Some(mp) = self.map.point_mut(p) {
+            if let Some(mp) = map.point_mut(p) {
                 mp.visible += 1;
             }
         }
@@ -326,12 +346,12 @@ impl Tracker {
             if matched.contains(&p) {
                 continue;
             }
-            if let Some(pr) = predict_in_view(p, &self.map, &pose, &self.rig) {
+            if let Some(pr) = predict_in_view(p, map, &pose, &self.rig) {
                 predicted.push(pr);
             }
         }
         for pr in &predicted {
-            if let Some(mp) = self.map.point_mut(pr.point) {
+            if let Some(mp) = map.point_mut(pr.point) {
                 mp.visible += 1;
             }
         }
@@ -341,8 +361,8 @@ impl Tracker {
         } else {
             self.params.local_window
         };
-        search_local_points(frame, &predicted, th, &self.map, &self.rig);
-        let (indices, observations) = self.observations(frame);
+        search_local_points(frame, &predicted, th, map, &self.rig);
+        let (indices, observations) = self.observations(map, frame);
         let result = optimize_pose(&pose, &observations, &self.rig);
         frame.pose = Some(result.pose);
         frame.outlier.fill(false);
@@ -350,7 +370,7 @@ impl Tracker {
         for (&i, &inlier) in indices.iter().zip(&result.inliers) {
             if inlier {
                 let p = frame.points[i].expect("an observation has a point");
-                if let Some(mp) = self.map.point_mut(p) {
+                if let Some(mp) = map.point_mut(p) {
                     mp.found += 1;
                     inliers += (!mp.observations.is_empty()) as usize;
                 }
@@ -365,10 +385,10 @@ impl Tracker {
         inliers >= 30
     }
 
-    fn update_local_keyframes(&mut self, frame: &Frame) {
+    fn update_local_keyframes(&mut self, map: &Map, frame: &Frame) {
         let mut counts: HashMap<KeyFrameId, usize> = HashMap::new();
         for p in frame.points.iter().flatten() {
-            if let Some(mp) = self.map.point(*p) {
+            if let Some(mp) = map.point(*p) {
                 for &(k, _) in &mp.observations {
                     *counts.entry(k).or_default() += 1;
                 }
@@ -385,7 +405,7 @@ impl Tracker {
             if local.len() >= 80 {
                 break;
             }
-            let Some(kf) = self.map.keyframe(k) else { continue };
+            let Some(kf) = map.keyframe(k) else { continue };
             for n in kf.best_covisible(10).chain(kf.parent) {
                 if seen.insert(n) {
                     local.push(n);
@@ -396,13 +416,13 @@ impl Tracker {
         self.local_keyframes = local;
     }
 
-    fn update_local_points(&mut self) {
+    fn update_local_points(&mut self, map: &Map) {
         let mut seen = HashSet::new();
         self.local_points.clear();
         for &k in &self.local_keyframes {
-            let Some(kf) = self.map.keyframe(k) else { continue };
+            let Some(kf) = map.keyframe(k) else { continue };
             for p in kf.points.iter().flatten() {
-                if self.map.point(*p).is_some() && seen.insert(*p) {
+                if map.point(*p).is_some() && seen.insert(*p) {
                     self.local_points.push(*p);
                 }
             }
@@ -411,8 +431,8 @@ impl Tracker {
 
     /// ORB-SLAM3's `NeedNewKeyFrame` for RGB-D (local mapping is always idle when it runs in
     /// the tracking thread).
-    fn need_new_keyframe(&self, frame: &Frame) -> bool {
-        let keyframes = self.map.keyframe_count();
+    fn need_new_keyframe(&self, map: &Map, frame: &Frame) -> bool {
+        let keyframes = map.keyframe_count();
         let max_frames = self.params.fps.round() as u64;
         if frame.id < self.last_relocalisation_frame + max_frames && keyframes as u64 > max_frames {
             return false;
@@ -420,8 +440,8 @@ impl Tracker {
         let min_observations = if keyframes <= 2 { 2 } else { 3 };
         let reference_matches = self
             .reference
-            .and_then(|k| self.map.keyframe(k))
-            .map_or(0, |kf| kf.tracked_points(&self.map, min_observations));
+            .and_then(|k| map.keyframe(k))
+            .map_or(0, |kf| kf.tracked_points(map, min_observations));
         let (mut tracked_close, mut untracked_close) = (0, 0);
         for i in 0..frame.len() {
             if frame.is_close(i, &self.rig) {
@@ -436,23 +456,26 @@ impl Tracker {
         let ratio = if keyframes < 2 { 0.4 } else { 0.75 };
         let since = frame.id - self.last_keyframe_frame;
         let c1a = since >= max_frames;
-        let c1b = since >= 1; // local mapping idle, min frames 0
+        let idle = self.mapper.queued() == 0;
+        let c1b = since >= 1 && idle; // min frames 0
         let c1c = (self.inliers as f64) < reference_matches as f64 * 0.25 || need_close;
         let c2 = ((self.inliers as f64) < reference_matches as f64 * ratio || need_close) && self.inliers > 15;
-        (c1a || c1b || c1c) && c2
+        // ORB-SLAM for RGB-D: a busy local mapping still takes keyframes while fewer than
+        // three wait.
+        (c1a || c1b || c1c) && c2 && (idle || self.mapper.queued() < 3)
     }
 
     /// A keyframe from the frame: its matches become observations, and its closest keypoints
     /// with depth but no point become new points, until 100 points and past the close/far
     /// threshold (ORB-SLAM's `CreateNewKeyFrame` for RGB-D).
-    fn create_keyframe(&mut self, frame: &mut Frame) -> KeyFrameId {
+    fn create_keyframe(&mut self, map: &mut Map, frame: &mut Frame) -> KeyFrameId {
         let pose = frame.pose.expect("tracked");
-        let id = self.map.next_keyframe_id();
-        self.map.add_keyframe(KeyFrame::from_frame(id, frame, pose));
+        let id = map.next_keyframe_id();
+        map.add_keyframe(KeyFrame::from_frame(id, frame, pose));
         for i in 0..frame.len() {
             if let Some(p) = frame.points[i] {
                 if !frame.outlier[i] {
-                    self.map.add_observation(p, id, i);
+                    map.add_observation(p, id, i);
                 }
             }
         }
@@ -463,7 +486,7 @@ impl Tracker {
             let has_point = frame.points[i].is_some() && !frame.outlier[i];
             if !has_point {
                 if let Some(x) = frame.unproject(i, &pose, &self.rig) {
-                    let p = self.map.add_point(x, id, i, &self.rig);
+                    let p = map.add_point(x, id, i, &self.rig);
                     frame.points[i] = Some(p);
                     frame.outlier[i] = false;
                 }
@@ -473,7 +496,7 @@ impl Tracker {
                 break;
             }
         }
-        self.local_mapping.process(&mut self.map, id, &self.rig);
+        self.mapper.keyframe(map, id, &self.rig);
         self.reference = Some(id);
         self.last_keyframe_frame = frame.id;
         id

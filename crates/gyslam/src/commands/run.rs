@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use gy_io::{SequenceOptions, Settings, Trajectory, TumSequence};
 use gy_orb::{Features, GrayImage, OrbExtractor, OrbParams};
-use gy_slam::{DepthView, Frame, FramePoses, Rig, TrackState, Tracker, TrackingParams};
+use gy_slam::{DepthView, Frame, FramePoses, LocalMappingOptions, Rig, TrackState, Tracker, TrackingParams};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -136,6 +136,18 @@ struct MsPerFrame {
 }
 
 #[derive(Serialize)]
+struct LocalMappingStats {
+    keyframes: usize,
+    triangulated: usize,
+    fused: usize,
+    culled_points: usize,
+    culled_keyframes: usize,
+    ba_outliers: usize,
+    /// Keyframes whose map was replaced (tracking lost) before local mapping reached them.
+    stale: usize,
+}
+
+#[derive(Serialize)]
 pub struct Stats {
     frames: usize,
     tracked: usize,
@@ -146,6 +158,7 @@ pub struct Stats {
     maps: usize,
     keyframes: usize,
     map_points: usize,
+    local_mapping: LocalMappingStats,
     ms_per_frame: MsPerFrame,
     wall_s: f64,
     sequential: bool,
@@ -201,8 +214,11 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         settings.orb.scale_factor,
         settings.orb.n_levels as usize,
     );
-    let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps));
-    tracker.local_mapping.options.bundle_adjust = args.local_ba;
+    let options = LocalMappingOptions {
+        bundle_adjust: args.local_ba,
+        ..LocalMappingOptions::default()
+    };
+    let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps), options, !args.sequential);
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
 
@@ -245,7 +261,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 let frame = Frame::new(p.index as u64, p.timestamp, features, view, &tracker.rig);
                 let outcome = tracker.track(frame);
                 track_ms.push(ms(start));
-                poses.push(p.timestamp, &outcome, &tracker.map);
+                poses.push(p.timestamp, &outcome, &tracker.map());
                 if outcome.pose.is_some() {
                     tracked += 1;
                 } else {
@@ -254,7 +270,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 if let TrackState::Lost(_) = outcome.state {
                     bar.set_message("lost");
                 } else {
-                    bar.set_message(format!("{} keyframes", tracker.map.keyframe_count()));
+                    bar.set_message(format!("{} keyframes", tracker.map().keyframe_count()));
                 }
             }
         }
@@ -286,7 +302,10 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         });
     }
     bar.finish_and_clear();
+    // Local mapping finishes its queue before the outputs are written.
+    let mapping = tracker.finish();
     write_outputs(&args.out, &tracker, &poses)?;
+    let map = tracker.map();
     let stats = Stats {
         frames: count,
         tracked,
@@ -294,8 +313,17 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         skipped,
         implausible_depth,
         maps: tracker.maps,
-        keyframes: tracker.map.keyframe_count(),
-        map_points: tracker.map.point_count(),
+        keyframes: map.keyframe_count(),
+        map_points: map.point_count(),
+        local_mapping: LocalMappingStats {
+            keyframes: mapping.keyframes_processed,
+            triangulated: mapping.triangulated,
+            fused: mapping.fused,
+            culled_points: mapping.culled_points,
+            culled_keyframes: mapping.culled_keyframes,
+            ba_outliers: mapping.ba_outliers,
+            stale: mapping.stale,
+        },
         ms_per_frame: MsPerFrame {
             load: median(&mut load_ms),
             orb: median(&mut orb_ms),
@@ -316,12 +344,9 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
 /// as ORB-SLAM3's SaveTrajectoryTUM and SaveKeyFrameTrajectoryTUM.
 fn write_outputs(out: &Path, tracker: &Tracker, poses: &FramePoses) -> Result<()> {
     let active = tracker.maps.saturating_sub(1);
-    let frames = poses.camera_to_world(&tracker.map, active);
-    let keyframes: Vec<(f64, gy_geom::Se3)> = tracker
-        .map
-        .keyframes()
-        .map(|kf| (kf.timestamp, kf.pose.inverse()))
-        .collect();
+    let map = tracker.map();
+    let frames = poses.camera_to_world(&map, active);
+    let keyframes: Vec<(f64, gy_geom::Se3)> = map.keyframes().map(|kf| (kf.timestamp, kf.pose.inverse())).collect();
     for (name, poses) in [("trajectory.txt", frames), ("keyframes.txt", keyframes)] {
         let (stamps, poses) = poses.into_iter().unzip();
         Trajectory::new(stamps, poses).write_tum(out.join(name))?;
