@@ -5,11 +5,13 @@
 //! `SaveTrajectoryTUM`: a pose maps camera coordinates into world coordinates (camera-to-world).
 
 mod camera;
+mod pnp;
 mod rotation;
 mod sim3;
 mod umeyama;
 
 pub use camera::{Distortion, PinholeCamera};
+pub use pnp::epnp;
 pub use rotation::{rotation_angle, rotation_angle_of_matrix};
 pub use sim3::Sim3;
 pub use umeyama::{umeyama_alignment, GeometryError};

@@ -2,17 +2,15 @@
 //! keyframes by descriptor matches with the frame, then for the best candidates find a pose by
 //! RANSAC and refine it with the pose optimiser; success needs 50 inliers.
 //!
-//! Deviations from ORB-SLAM, measured or forced: candidates are ranked by brute-force matching
-//! (no bag-of-words vocabulary yet; ~1 ms per keyframe, and it runs only while lost), and the
-//! RANSAC hypothesis comes from three matches whose keypoints have depth, aligned 3D to 3D
-//! (Umeyama without scale) instead of EPnP on image points: an RGB-D frame has depth for most
-//! keypoints, and the minimal set is three instead of four. Matches without depth still take
-//! part in the inlier count and in the refinement.
+//! Hypotheses are EPnP poses from four random matches (as ORB-SLAM's PnPsolver), scored by
+//! reprojection inliers, then EPnP on all inliers and the pose optimiser (which also uses the
+//! depth-backed right coordinate). One deviation: candidates are ranked by brute-force
+//! descriptor matching (no bag-of-words vocabulary yet; ~1 ms per keyframe, and it runs only
+//! while lost).
 
-use gy_geom::{umeyama_alignment, Se3, Vec3};
+use gy_geom::{epnp, Se3, Vec3};
 use gy_orb::matcher::match_brute_force;
 use gy_orb::Descriptor;
-use nalgebra::{Rotation3, Translation3, UnitQuaternion};
 
 use crate::frame::Frame;
 use crate::map::{KeyFrameId, Map, MapPointId};
@@ -64,13 +62,6 @@ fn matches_with(frame: &Frame, map: &Map, keyframe: KeyFrameId) -> Matches {
         .collect()
 }
 
-fn se3_from(sim: &gy_geom::Sim3) -> Se3 {
-    Se3::from_parts(
-        Translation3::from(sim.translation),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(sim.rotation)),
-    )
-}
-
 fn observation(frame: &Frame, i: usize, point: Vec3, rig: &Rig) -> PoseObservation {
     let (u, v) = frame.positions[i];
     PoseObservation {
@@ -99,20 +90,12 @@ pub fn relocalise(frame: &mut Frame, map: &Map, rig: &Rig) -> bool {
             .iter()
             .map(|&(_, p)| map.point(p).expect("live").position)
             .collect();
-        let with_depth: Vec<usize> = (0..matches.len())
-            .filter(|&k| frame.depth[matches[k].0] > 0.0)
-            .collect();
-        if with_depth.len() < 3 {
-            continue;
-        }
-        let camera: Vec<Option<Vec3>> = matches
+        let c = &rig.camera;
+        let image: Vec<(f64, f64)> = matches
             .iter()
             .map(|&(i, _)| {
                 let (u, v) = frame.positions[i];
-                (frame.depth[i] > 0.0).then(|| {
-                    rig.camera
-                        .unproject_undistorted(u as f64, v as f64, frame.depth[i] as f64)
-                })
+                ((u as f64 - c.cx) / c.fx, (v as f64 - c.cy) / c.fy)
             })
             .collect();
         let inliers_of = |pose: &Se3| -> Vec<usize> {
@@ -128,19 +111,27 @@ pub fn relocalise(frame: &mut Frame, map: &Map, rig: &Rig) -> bool {
         };
         let mut best: (Vec<usize>, Se3) = (Vec::new(), Se3::identity());
         for _ in 0..RANSAC_ITERATIONS {
-            let pick: Vec<usize> = (0..3).map(|_| with_depth[rng.below(with_depth.len())]).collect();
-            if pick[0] == pick[1] || pick[1] == pick[2] || pick[0] == pick[2] {
+            let pick: [usize; 4] = std::array::from_fn(|_| rng.below(matches.len()));
+            if (0..4).any(|a| (a + 1..4).any(|b| pick[a] == pick[b])) {
                 continue;
             }
             let x: Vec<Vec3> = pick.iter().map(|&k| world[k]).collect();
-            let y: Vec<Vec3> = pick.iter().map(|&k| camera[k].expect("picked with depth")).collect();
-            let Ok(sim) = umeyama_alignment(&x, &y, false) else {
-                continue;
-            };
-            let pose = se3_from(&sim);
+            let y: Vec<(f64, f64)> = pick.iter().map(|&k| image[k]).collect();
+            let Some(pose) = epnp(&x, &y) else { continue };
             let inliers = inliers_of(&pose);
             if inliers.len() > best.0.len() {
                 best = (inliers, pose);
+            }
+        }
+        // Refit on every inlier.
+        if best.0.len() >= 6 {
+            let x: Vec<Vec3> = best.0.iter().map(|&k| world[k]).collect();
+            let y: Vec<(f64, f64)> = best.0.iter().map(|&k| image[k]).collect();
+            if let Some(pose) = epnp(&x, &y) {
+                let inliers = inliers_of(&pose);
+                if inliers.len() >= best.0.len() {
+                    best = (inliers, pose);
+                }
             }
         }
         if best.0.len() < MIN_MATCHES {

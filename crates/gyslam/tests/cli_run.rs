@@ -114,7 +114,8 @@ fn bad_frames_are_skipped_or_lost_and_the_run_goes_on() {
         .filter(|l| !l.starts_with('#'))
         .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
         .collect();
-    // A corrupt PNG, and a black frame with no depth.
+    // A missing file, a corrupt PNG, and a black frame.
+    std::fs::remove_file(seq.join(&rgb[5])).unwrap();
     std::fs::write(seq.join(&rgb[10]), b"not a png").unwrap();
     let black = image::RgbImage::new(640, 480);
     black.save(seq.join(&rgb[20])).unwrap();
@@ -127,11 +128,14 @@ fn bad_frames_are_skipped_or_lost_and_the_run_goes_on() {
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stderr = String::from_utf8_lossy(&r.stderr);
-    assert!(stderr.contains("frame 10 skipped"), "{stderr}");
+    assert!(
+        stderr.contains("frame 5 skipped") && stderr.contains("frame 10 skipped"),
+        "{stderr}"
+    );
     let s = stats(&out);
-    assert_eq!(s["skipped"], 1, "{s}");
-    assert_eq!(s["tracked"].as_u64().unwrap() + s["lost"].as_u64().unwrap(), 29, "{s}");
-    assert!(s["tracked"].as_u64().unwrap() >= 27, "{s}");
+    assert_eq!(s["skipped"], 2, "{s}");
+    assert_eq!(s["tracked"].as_u64().unwrap() + s["lost"].as_u64().unwrap(), 28, "{s}");
+    assert!(s["tracked"].as_u64().unwrap() >= 26, "{s}");
 }
 
 #[test]
