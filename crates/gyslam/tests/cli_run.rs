@@ -114,11 +114,21 @@ fn bad_frames_are_skipped_or_lost_and_the_run_goes_on() {
         .filter(|l| !l.starts_with('#'))
         .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
         .collect();
-    // A missing file, a corrupt PNG, and a black frame.
+    // A missing file, a corrupt PNG, a black frame, a frame without depth.
     std::fs::remove_file(seq.join(&rgb[5])).unwrap();
     std::fs::write(seq.join(&rgb[10]), b"not a png").unwrap();
     let black = image::RgbImage::new(640, 480);
     black.save(seq.join(&rgb[20])).unwrap();
+    // And a frame whose depth image has no valid reading at all.
+    let depth: Vec<String> = std::fs::read_to_string(seq.join("depth.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(640, 480)
+        .save(seq.join(&depth[15]))
+        .unwrap();
     let r = gyslam(&[
         "run",
         "--sequence",
