@@ -25,9 +25,8 @@ const REDUNDANCY: f64 = 0.9;
 pub struct LocalMappingOptions {
     /// Triangulate new points against the neighbours and fuse duplicates.
     pub triangulate: bool,
-    /// Local bundle adjustment. Off by default for now: on the static simulator sequences it
-    /// made the trajectory worse, not better (ATE 2.4-5.1 mm without, 4.5-11.8 mm with, four
-    /// sequences; docs/BENCHMARKS.md), and why is not yet understood.
+    /// Local bundle adjustment (with depth as a decorrelated disparity residual, see
+    /// `optimize::bundle::DISPARITY_INFORMATION`).
     pub bundle_adjust: bool,
 }
 
@@ -35,7 +34,7 @@ impl Default for LocalMappingOptions {
     fn default() -> Self {
         LocalMappingOptions {
             triangulate: true,
-            bundle_adjust: false,
+            bundle_adjust: true,
         }
     }
 }

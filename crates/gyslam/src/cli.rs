@@ -416,10 +416,10 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
-    /// Run local bundle adjustment after each keyframe (off by default: it measured worse on
-    /// the simulator's static sequences, see docs/BENCHMARKS.md).
+    /// Skip local bundle adjustment after each keyframe (tracking, triangulation and fusion
+    /// only).
     #[arg(long)]
-    pub local_ba: bool,
+    pub no_local_ba: bool,
 }
 
 #[derive(Debug, Args)]

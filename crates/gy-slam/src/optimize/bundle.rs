@@ -16,6 +16,20 @@ use super::pose::retract;
 use super::reprojection::{huber_weight, point_jacobian_pose, project_stereo, CHI2_MONO, CHI2_STEREO};
 use crate::rig::Rig;
 
+/// Information of a depth-backed observation's disparity relative to its pixel coordinates.
+///
+/// ORB-SLAM's stereo edge compares `(u, v, u_right)` with one variance for all three, so the
+/// depth enters through `u_right = u - bf / z`, correlated with the u error and only as precise
+/// as the keypoint. An RGB-D camera's depth is far more precise than that: 1.5 mm x z² of depth
+/// noise is bf x 1.5e-3 = 0.06 px of disparity at any distance (TUM's Kinect, the simulator).
+/// With ORB-SLAM's weighting, local BA contracted the simulator trajectories by 4-7% and made
+/// them worse than no BA at all (the optimum fitted pixel noise along a weakly determined
+/// rotation-translation direction: 8% lower cost than the true poses on the same inliers); with
+/// the disparity decorrelated and weighted 30x (sigma ~0.18 px, a conservative 3x the sensor's)
+/// the scale stays within 0.7% and LBA lowers the mean ATE of four sequences from 3.9 to 3.5 mm.
+/// Measured in docs/BENCHMARKS.md.
+pub const DISPARITY_INFORMATION: f64 = 30.0;
+
 #[derive(Debug, Clone, Copy)]
 pub struct BaCamera {
     /// World-to-camera.
@@ -66,6 +80,15 @@ impl BaProblem {
             e.z = 0.0;
             j_pose.row_mut(2).fill(0.0);
             j_point.row_mut(2).fill(0.0);
+        } else {
+            // The depth as a disparity residual (u - u_right), decorrelated from the u error and
+            // weighted by the depth sensor's precision; see DISPARITY_INFORMATION.
+            let w = DISPARITY_INFORMATION.sqrt();
+            e.z = (e.x - e.z) * w;
+            let (jp0, jp2) = (j_pose.row(0).into_owned(), j_pose.row(2).into_owned());
+            j_pose.set_row(2, &((jp0 - jp2) * w));
+            let (jl0, jl2) = (j_point.row(0).into_owned(), j_point.row(2).into_owned());
+            j_point.set_row(2, &((jl0 - jl2) * w));
         }
         Some((e, e.norm_squared() * o.inv_sigma2, j_pose, j_point))
     }

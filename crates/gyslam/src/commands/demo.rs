@@ -43,7 +43,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         sequential: false,
         viewer: false,
         max_frames: None,
-        local_ba: false,
+        no_local_ba: false,
     })?;
     println!("{}\n", serde_json::to_string(&stats)?);
 

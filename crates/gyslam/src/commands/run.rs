@@ -215,7 +215,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         settings.orb.n_levels as usize,
     );
     let options = LocalMappingOptions {
-        bundle_adjust: args.local_ba,
+        bundle_adjust: !args.no_local_ba,
         ..LocalMappingOptions::default()
     };
     let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps), options, !args.sequential);
