@@ -5,8 +5,8 @@
 //! Hypotheses are EPnP poses from four random matches (as ORB-SLAM's PnPsolver), scored by
 //! reprojection inliers, then EPnP on all inliers and the pose optimiser (which also uses the
 //! depth-backed right coordinate). One deviation: candidates are ranked by brute-force
-//! descriptor matching (no bag-of-words vocabulary yet; ~1 ms per keyframe, and it runs only
-//! while lost).
+//! descriptor matching against every keyframe (no bag-of-words vocabulary yet; it runs only
+//! while lost, and its cost grows with the map: a vocabulary is the fix for large maps).
 
 use gy_geom::{epnp, Se3, Vec3};
 use gy_orb::matcher::match_brute_force;

@@ -190,8 +190,8 @@ pub fn search_local_points(frame: &mut Frame, predicted: &[Predicted], th: f64, 
 
 /// Match a frame against a keyframe's map points by descriptor alone (no pose needed): nearest
 /// neighbour under TH_LOW, ratio 0.7, rotation-consistent. ORB-SLAM does this through its
-/// bag-of-words vocabulary; brute force over ~1000 x ~1000 descriptors costs about 2 ms here and
-/// runs only when the motion model fails.
+/// bag-of-words vocabulary; brute force over the keyframe's matched descriptors runs only when
+/// the motion model fails (not timed separately yet).
 pub fn search_keyframe(frame: &mut Frame, keyframe: &KeyFrame, map: &Map) -> usize {
     let with_points: Vec<(usize, MapPointId)> = keyframe
         .points
