@@ -11,7 +11,9 @@ pub mod arch;
 pub mod complexity;
 pub mod config;
 pub mod detector;
+pub mod metrics;
 pub mod nn;
+pub mod yolo_files;
 
 pub use arch::{Architecture, LayerSpec, ModuleSpec};
 pub use complexity::{complexity, Complexity};

@@ -297,6 +297,25 @@ pub enum EvalCommand {
     Ape(ApeArgs),
     /// Relative pose error (evo_rpe).
     Rpe(RpeArgs),
+    /// Detection mAP@0.5 and mAP@0.5:0.95 as YOLOv5's val.py computes them.
+    Map(MapArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct MapArgs {
+    /// Folder of YOLO label files (`class cx cy w h`, normalised), one per image.
+    #[arg(long, value_name = "GT_DIR")]
+    pub labels: PathBuf,
+    /// Folder of prediction files as detect.py --save-txt --save-conf writes them
+    /// (`class cx cy w h conf`); an image without a file has no predictions.
+    #[arg(long, value_name = "PRED_DIR")]
+    pub pred: PathBuf,
+    /// data.yaml whose `names` label the classes.
+    #[arg(long, value_name = "DATA.yaml")]
+    pub names: Option<PathBuf>,
+    /// Print {"map50","map","per_class":[{"class","p","r","ap50","ap"}]} (+ "mp","mr").
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -13,6 +13,7 @@ pub fn run(command: EvalCommand) -> Result<()> {
     match command {
         EvalCommand::Ape(args) => ape(args),
         EvalCommand::Rpe(args) => rpe(args),
+        EvalCommand::Map(args) => super::eval_map::run(args),
     }
 }
 

@@ -3,6 +3,7 @@ pub mod demo;
 pub mod detect;
 pub mod detect_run;
 pub mod eval;
+pub mod eval_map;
 pub mod orb;
 pub mod run;
 pub mod sim;
