@@ -15,6 +15,10 @@ pub enum Alignment {
     Sim3,
     /// Scale correction only (`-s` without `-a`).
     ScaleOnly,
+    /// The estimate's first pose moved onto the reference's first pose (evo's
+    /// `--align_origin`): for runs whose camera centres are too close together for Umeyama,
+    /// such as pure rotations.
+    Origin,
 }
 
 impl Alignment {
@@ -34,6 +38,7 @@ impl Alignment {
             Alignment::Se3 => "(with SE(3) Umeyama alignment)",
             Alignment::Sim3 => "(with Sim(3) Umeyama alignment)",
             Alignment::ScaleOnly => "(scale corrected)",
+            Alignment::Origin => "(with origin alignment)",
         }
     }
 }
@@ -55,6 +60,17 @@ pub fn align_trajectory(
         Alignment::ScaleOnly => {
             let s = umeyama_alignment(&estimate.positions(), &reference.positions(), true)?;
             Sim3::scale_only(s.scale)
+        }
+        Alignment::Origin => {
+            let (Some(r0), Some(e0)) = (reference.poses.first(), estimate.poses.first()) else {
+                return Ok((estimate.clone(), Sim3::identity()));
+            };
+            let t = r0 * e0.inverse();
+            Sim3 {
+                rotation: *t.rotation.to_rotation_matrix().matrix(),
+                translation: t.translation.vector,
+                scale: 1.0,
+            }
         }
     };
     Ok((estimate.transformed(&transform), transform))

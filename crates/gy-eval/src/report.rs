@@ -40,6 +40,7 @@ impl JsonReport {
                 crate::Alignment::Se3 => "se3",
                 crate::Alignment::Sim3 => "sim3",
                 crate::Alignment::ScaleOnly => "scale",
+                crate::Alignment::Origin => "origin",
             },
             scale: r.transform.scale,
         }
@@ -54,7 +55,7 @@ pub fn text_table(r: &EvalResult) -> String {
         let _ = writeln!(out, "for {d}");
     }
     let _ = writeln!(out, "{}", r.alignment.description());
-    if r.alignment != crate::Alignment::None && r.alignment != crate::Alignment::Se3 {
+    if matches!(r.alignment, crate::Alignment::Sim3 | crate::Alignment::ScaleOnly) {
         let _ = writeln!(out, "scale correction: {:.6}", r.transform.scale);
     }
     let _ = writeln!(out);

@@ -361,6 +361,10 @@ pub struct CommonEvalArgs {
     /// Correct the scale (with -a: Sim(3) alignment; alone: scale only).
     #[arg(short = 's', long)]
     pub correct_scale: bool,
+    /// Move the estimate's first pose onto the reference's first pose (evo's --align_origin;
+    /// for pure rotations, where -a is degenerate).
+    #[arg(long, conflicts_with_all = ["align", "correct_scale"])]
+    pub align_origin: bool,
     /// Pose relation the error is computed on.
     #[arg(short = 'r', long, value_enum, default_value = "trans")]
     pub relation: RelationArg,

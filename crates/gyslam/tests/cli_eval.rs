@@ -313,3 +313,52 @@ fn demo_runs_the_pipeline_on_a_simulated_sequence() {
         assert!(out_dir.join(f).is_file(), "{f}");
     }
 }
+
+#[test]
+fn align_origin_moves_the_first_pose_onto_the_reference() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A pure rotation about a fixed centre, estimated in a frame turned and shifted from the
+    // reference's: -a is degenerate here, --align-origin is exact.
+    let mut reference = String::new();
+    let mut estimate = String::new();
+    let offset = nalgebra::Isometry3::new(
+        nalgebra::Vector3::new(1.0, -2.0, 0.5),
+        nalgebra::Vector3::new(0.1, 0.2, -0.3),
+    );
+    for k in 0..20 {
+        let pose = nalgebra::Isometry3::new(
+            nalgebra::Vector3::zeros(),
+            nalgebra::Vector3::new(0.0, 0.05 * k as f64, 0.0),
+        );
+        let moved = offset * pose;
+        for (text, p) in [(&mut reference, pose), (&mut estimate, moved)] {
+            let (t, q) = (p.translation.vector, p.rotation.coords);
+            text.push_str(&format!(
+                "{k}.0 {} {} {} {} {} {} {}\n",
+                t.x, t.y, t.z, q.x, q.y, q.z, q.w
+            ));
+        }
+    }
+    let (r, e) = (tmp.path().join("ref.txt"), tmp.path().join("est.txt"));
+    std::fs::write(&r, reference).unwrap();
+    std::fs::write(&e, estimate).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(["eval", "ape"])
+        .arg(&r)
+        .arg(&e)
+        .args(["--align-origin", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["rmse"].as_f64().unwrap() < 1e-9, "{v}");
+    assert_eq!(v["alignment"], "origin");
+    let both = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(["eval", "ape"])
+        .arg(&r)
+        .arg(&e)
+        .args(["--align-origin", "-a"])
+        .output()
+        .unwrap();
+    assert_eq!(both.status.code(), Some(2), "--align-origin with -a is a usage error");
+}

@@ -62,7 +62,11 @@ fn ape(args: ApeArgs) -> Result<()> {
     let (reference, estimate) = read_pair(&c.reference, &c.estimate)?;
     let opts = ApeOptions {
         sync: sync_options(c)?,
-        alignment: Alignment::from_flags(c.align, c.correct_scale),
+        alignment: if c.align_origin {
+            Alignment::Origin
+        } else {
+            Alignment::from_flags(c.align, c.correct_scale)
+        },
         relation: relation(c.relation),
     };
     let result = gy_eval::ape(&reference, &estimate, &opts).context("APE")?;
@@ -74,7 +78,11 @@ fn rpe(args: RpeArgs) -> Result<()> {
     let (reference, estimate) = read_pair(&c.reference, &c.estimate)?;
     let opts = RpeOptions {
         sync: sync_options(c)?,
-        alignment: Alignment::from_flags(c.align, c.correct_scale),
+        alignment: if c.align_origin {
+            Alignment::Origin
+        } else {
+            Alignment::from_flags(c.align, c.correct_scale)
+        },
         relation: relation(c.relation),
         delta: args.delta,
         delta_unit: match args.delta_unit {
