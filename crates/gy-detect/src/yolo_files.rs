@@ -18,6 +18,10 @@ pub enum YoloFileError {
 }
 
 fn fields(path: &Path, n: usize, text: &str) -> Result<Vec<(usize, Vec<f64>)>, YoloFileError> {
+    fields_of(path, &[n], text)
+}
+
+fn fields_of(path: &Path, counts: &[usize], text: &str) -> Result<Vec<(usize, Vec<f64>)>, YoloFileError> {
     let mut rows = Vec::new();
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -33,8 +37,9 @@ fn fields(path: &Path, n: usize, text: &str) -> Result<Vec<(usize, Vec<f64>)>, Y
             .split_whitespace()
             .map(|v| v.parse::<f64>().map_err(|_| bad(format!("`{v}` is not a number"))))
             .collect::<Result<_, _>>()?;
-        if values.len() != n {
-            return Err(bad(format!("expected {n} values, found {}", values.len())));
+        if !counts.contains(&values.len()) {
+            let want = counts.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" or ");
+            return Err(bad(format!("expected {want} values, found {}", values.len())));
         }
         if values[0] < 0.0 || values[0].fract() != 0.0 {
             return Err(bad(format!("class `{}` is not a class index", values[0])));
@@ -71,6 +76,19 @@ pub fn parse_predictions(path: &Path, text: &str) -> Result<Vec<Prediction>, Yol
         .collect();
     out.sort_by(|a, b| b.conf.total_cmp(&a.conf));
     Ok(out)
+}
+
+/// A detections file from any detector: YOLO label lines with an optional confidence column
+/// (`class cx cy w h [conf]`, normalised; confidence 1 when absent).
+pub fn parse_detections(path: &Path, text: &str) -> Result<Vec<Prediction>, YoloFileError> {
+    Ok(fields_of(path, &[5, 6], text)?
+        .into_iter()
+        .map(|(_, v)| Prediction {
+            bbox: Box2::from_xywh(v[1], v[2], v[3], v[4]),
+            conf: v.get(5).copied().unwrap_or(1.0),
+            class: v[0] as usize,
+        })
+        .collect())
 }
 
 /// The parts of a `data.yaml` that evaluation and training read.
@@ -162,5 +180,8 @@ mod tests {
         let d = parse_data_yaml(Path::new("d.yaml"), "names:\n  0: person\n  1: robot\n").unwrap();
         assert_eq!(d.names, ["person", "robot"]);
         assert!(parse_data_yaml(Path::new("d.yaml"), "nc: 2\nnames: [a]\n").is_err());
+        let d = parse_detections(p, "0 0.5 0.5 0.2 0.2\n1 0.5 0.5 0.2 0.2 0.4\n").unwrap();
+        assert_eq!((d[0].conf, d[1].conf), (1.0, 0.4));
+        assert!(parse_detections(p, "0 0.5 0.5 0.2 0.2 0.4 9\n").is_err());
     }
 }

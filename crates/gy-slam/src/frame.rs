@@ -35,6 +35,9 @@ pub struct Frame {
     pub outlier: Vec<bool>,
     /// World-to-camera pose, once tracked.
     pub pose: Option<Se3>,
+    /// Boxes of dynamic objects in this image, `x0 y0 x1 y1` pixels (features inside were
+    /// filtered before extraction; keyframes keep the boxes for dense mapping).
+    pub boxes: Vec<[f32; 4]>,
 }
 
 impl Frame {
@@ -75,6 +78,7 @@ impl Frame {
             points: vec![None; n],
             outlier: vec![false; n],
             pose: None,
+            boxes: Vec::new(),
         }
     }
 

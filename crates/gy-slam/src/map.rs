@@ -82,7 +82,7 @@ impl KeyFrame {
             points: vec![None; frame.len()],
             covisibility: Vec::new(),
             parent: None,
-            boxes: Vec::new(),
+            boxes: frame.boxes.clone(),
         }
     }
 

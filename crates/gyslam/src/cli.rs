@@ -424,7 +424,9 @@ pub struct RunArgs {
     /// Output folder: trajectory.txt, keyframes.txt, stats.json.
     #[arg(long, value_name = "OUT")]
     pub out: PathBuf,
-    /// Dynamic-object detector (`none`: plain ORB-SLAM3-style RGB-D SLAM).
+    /// Dynamic-object boxes: `none` (plain ORB-SLAM3-style RGB-D SLAM) or `labels` (precomputed
+    /// detections in DIR/labels/<rgb stem>.txt, YOLO format with optional confidence; features
+    /// inside person and robot boxes are not extracted).
     #[arg(long, default_value = "none")]
     pub detector: String,
     /// Turn the dense mapping thread off.

@@ -281,3 +281,103 @@ fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
     assert_eq!(s["implausible_depth"], 20, "{s}");
     assert_eq!(s["frames"], 20);
 }
+
+fn simulate_walking(dir: &Path, frames: usize) {
+    let r = gyslam(&[
+        "sim",
+        "--camera",
+        "halfsphere",
+        "--agents",
+        "walking",
+        "--frames",
+        &frames.to_string(),
+        "--seed",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+fn ate(seq: &Path, out: &Path) -> f64 {
+    let e = gyslam(&[
+        "eval",
+        "ape",
+        seq.join("groundtruth.txt").to_str().unwrap(),
+        out.join("trajectory.txt").to_str().unwrap(),
+        "-a",
+        "--json",
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    v["rmse"].as_f64().unwrap()
+}
+
+#[test]
+fn boxes_from_labels_keep_walking_people_out_of_tracking() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    simulate_walking(&seq, 240);
+    let (plain, filtered) = (tmp.path().join("none"), tmp.path().join("labels"));
+    for (out, detector) in [(&plain, "none"), (&filtered, "labels")] {
+        let r = gyslam(&[
+            "run",
+            "--sequence",
+            seq.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--detector",
+            detector,
+            "--sequential",
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    }
+    let s = stats(&filtered);
+    assert_eq!(s["detector"], "labels");
+    assert_eq!(s["dynamic_filter"], "box");
+    assert_eq!(s["detection_failures"], 0);
+    assert!(s["frames_with_boxes"].as_u64().unwrap() > 100, "{s}");
+    let (a, b) = (ate(&seq, &plain), ate(&seq, &filtered));
+    assert!(b < 0.01 && b < a, "ATE without boxes {a} m, with {b} m");
+}
+
+#[test]
+fn a_bad_labels_file_is_reported_and_the_frame_tracked_without_boxes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate_walking(&seq, 20);
+    let rgb: Vec<String> = std::fs::read_to_string(seq.join("rgb.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect();
+    let stem = Path::new(&rgb[7]).file_stem().unwrap().to_str().unwrap().to_string();
+    let bad = seq.join("labels").join(format!("{stem}.txt"));
+    std::fs::write(&bad, "0 0.5 0.5 0.2 0.2\n0 0.5 oops 0.2 0.2\n").unwrap();
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--detector",
+        "labels",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(stderr.contains(&format!("{stem}.txt:2")), "{stderr}");
+    let s = stats(&out);
+    assert_eq!(s["detection_failures"], 1, "{s}");
+    assert_eq!(s["tracked"], 20, "{s}");
+    let r = gyslam(&[
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--detector",
+        "yolo9000",
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+}

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod eval_map;
 pub mod orb;
 pub mod run;
+pub mod run_detections;
 pub mod sim;
 
 use std::path::{Path, PathBuf};

@@ -13,6 +13,7 @@ use gy_slam::{DepthView, Frame, FramePoses, LocalMappingOptions, Rig, TrackState
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
+use super::run_detections::{box_mask, BoxSource};
 use crate::cli::RunArgs;
 use crate::exit::BadInput;
 
@@ -72,11 +73,15 @@ struct Prepared {
     index: usize,
     timestamp: f64,
     result: std::result::Result<Decoded, String>,
+    /// Dynamic boxes whose features were kept out (pixels).
+    boxes: Vec<[f32; 4]>,
+    /// Why the frame has no boxes although a detector is on (it is tracked without them).
+    detection_error: Option<String>,
     load_ms: f64,
     orb_ms: f64,
 }
 
-fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, index: usize) -> Prepared {
+fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, source: &BoxSource, index: usize) -> Prepared {
     let start = Instant::now();
     let timestamp = sequence.frames[index].timestamp;
     let frame = match sequence.load_frame(index) {
@@ -86,17 +91,25 @@ fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, index: usize) -> Pr
                 index,
                 timestamp,
                 result: Err(e.to_string()),
+                boxes: Vec::new(),
+                detection_error: None,
                 load_ms: ms(start),
                 orb_ms: 0.0,
             }
         }
     };
+    let size = frame.rgb.dimensions();
+    let (boxes, detection_error) = match source.boxes(sequence, index, size) {
+        Ok(b) => (b, None),
+        Err(e) => (Vec::new(), Some(e)),
+    };
+    let mask = box_mask(&boxes, size);
     let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
     let load_ms = ms(start);
     let orb_start = Instant::now();
     let result = gray
         .map_err(|e| e.to_string())
-        .and_then(|g| extractor.extract(&g, None, 1).map_err(|e| e.to_string()))
+        .and_then(|g| extractor.extract(&g, mask.as_ref(), 1).map_err(|e| e.to_string()))
         .map(|features| {
             let size = (frame.depth.width as usize, frame.depth.height as usize);
             (features, frame.depth.to_metres(), size)
@@ -105,6 +118,8 @@ fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, index: usize) -> Pr
         index,
         timestamp,
         result,
+        boxes,
+        detection_error,
         load_ms,
         orb_ms: ms(orb_start),
     }
@@ -163,6 +178,11 @@ pub struct Stats {
     wall_s: f64,
     sequential: bool,
     detector: String,
+    /// `box`: features inside dynamic boxes are never extracted; `none` without a detector.
+    dynamic_filter: &'static str,
+    /// Frames the detector gave no boxes for (tracked without them).
+    detection_failures: usize,
+    frames_with_boxes: usize,
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -185,13 +205,7 @@ pub fn run(args: RunArgs) -> Result<()> {
 
 /// Run SLAM as `args` say and write the outputs; the statistics are returned too.
 pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
-    if args.detector != "none" {
-        return Err(BadInput(format!(
-            "--detector {}: only `none` is available so far (the detection thread is issue 8)",
-            args.detector
-        ))
-        .into());
-    }
+    let source = BoxSource::parse(&args.detector, &args.sequence).map_err(BadInput)?;
     if args.viewer {
         eprintln!("warning: --viewer: no viewer in this build; running without one");
     }
@@ -230,11 +244,19 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     );
     let (mut load_ms, mut orb_ms, mut track_ms, mut total_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut tracked, mut lost, mut skipped) = (0, 0, 0);
+    let (mut detection_failures, mut frames_with_boxes) = (0, 0);
     let mut implausible_depth = 0;
     let depth_factor = settings.depth_map_factor;
     let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
         load_ms.push(p.load_ms);
         orb_ms.push(p.orb_ms);
+        if let Some(e) = &p.detection_error {
+            if detection_failures < 5 {
+                bar.suspend(|| eprintln!("warning: frame {}: no boxes ({e}); tracked without them", p.index));
+            }
+            detection_failures += 1;
+        }
+        frames_with_boxes += (!p.boxes.is_empty()) as usize;
         match p.result {
             Err(e) => {
                 bar.suspend(|| eprintln!("warning: frame {} skipped: {e}", p.index));
@@ -258,7 +280,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                     height: h,
                     metres: &depth,
                 };
-                let frame = Frame::new(p.index as u64, p.timestamp, features, view, &tracker.rig);
+                let mut frame = Frame::new(p.index as u64, p.timestamp, features, view, &tracker.rig);
+                frame.boxes = p.boxes;
                 let outcome = tracker.track(frame);
                 track_ms.push(ms(start));
                 poses.push(p.timestamp, &outcome, &tracker.map());
@@ -280,16 +303,16 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     if args.sequential {
         for index in 0..count {
             let since = Instant::now();
-            let p = prepare(&sequence, &extractor, index);
+            let p = prepare(&sequence, &extractor, &source, index);
             consume(p, since, &mut tracker, &mut poses);
         }
     } else {
         let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
         std::thread::scope(|scope| {
-            let (sequence, extractor) = (&sequence, &extractor);
+            let (sequence, extractor, source) = (&sequence, &extractor, &source);
             scope.spawn(move || {
                 for index in 0..count {
-                    if tx.send(prepare(sequence, extractor, index)).is_err() {
+                    if tx.send(prepare(sequence, extractor, source, index)).is_err() {
                         break; // the tracker stopped
                     }
                 }
@@ -333,6 +356,9 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         wall_s: wall.elapsed().as_secs_f64(),
         sequential: args.sequential,
         detector: args.detector.clone(),
+        dynamic_filter: if source == BoxSource::None { "none" } else { "box" },
+        detection_failures,
+        frames_with_boxes,
     };
     let path = args.out.join("stats.json");
     std::fs::write(&path, serde_json::to_string_pretty(&stats)? + "\n")
