@@ -445,6 +445,10 @@ pub struct RunArgs {
     /// only).
     #[arg(long)]
     pub no_local_ba: bool,
+    /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method) or only
+    /// those on the object, keeping the background behind it (`box-depth`).
+    #[arg(long, value_enum, default_value = "box")]
+    pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
 }
 
 #[derive(Debug, Args)]

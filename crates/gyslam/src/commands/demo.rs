@@ -44,6 +44,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         viewer: false,
         max_frames: None,
         no_local_ba: false,
+        dynamic_filter: super::run_detections::DynamicFilter::Box,
     })?;
     println!("{}\n", serde_json::to_string(&stats)?);
 

@@ -13,7 +13,7 @@ use gy_slam::{DepthView, Frame, FramePoses, LocalMappingOptions, Rig, TrackState
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use super::run_detections::{box_mask, BoxSource};
+use super::run_detections::{box_mask, drop_object_features, BoxSource, DynamicFilter};
 use crate::cli::RunArgs;
 use crate::exit::BadInput;
 
@@ -81,7 +81,13 @@ struct Prepared {
     orb_ms: f64,
 }
 
-fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, source: &BoxSource, index: usize) -> Prepared {
+fn prepare(
+    sequence: &TumSequence,
+    extractor: &OrbExtractor,
+    source: &BoxSource,
+    filter: DynamicFilter,
+    index: usize,
+) -> Prepared {
     let start = Instant::now();
     let timestamp = sequence.frames[index].timestamp;
     let frame = match sequence.load_frame(index) {
@@ -103,7 +109,11 @@ fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, source: &BoxSource,
         Ok(b) => (b, None),
         Err(e) => (Vec::new(), Some(e)),
     };
-    let mask = box_mask(&boxes, size);
+    let mask = if filter == DynamicFilter::Box {
+        box_mask(&boxes, size)
+    } else {
+        None
+    };
     let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
     let load_ms = ms(start);
     let orb_start = Instant::now();
@@ -112,7 +122,12 @@ fn prepare(sequence: &TumSequence, extractor: &OrbExtractor, source: &BoxSource,
         .and_then(|g| extractor.extract(&g, mask.as_ref(), 1).map_err(|e| e.to_string()))
         .map(|features| {
             let size = (frame.depth.width as usize, frame.depth.height as usize);
-            (features, frame.depth.to_metres(), size)
+            let depth = frame.depth.to_metres();
+            let features = match filter {
+                DynamicFilter::Box => features,
+                DynamicFilter::BoxDepth => drop_object_features(features, &boxes, &depth, size),
+            };
+            (features, depth, size)
         });
     Prepared {
         index,
@@ -178,7 +193,8 @@ pub struct Stats {
     wall_s: f64,
     sequential: bool,
     detector: String,
-    /// `box`: features inside dynamic boxes are never extracted; `none` without a detector.
+    /// `box`: features inside dynamic boxes are never extracted; `box-depth`: only those on the
+    /// object are dropped; `none` without a detector.
     dynamic_filter: &'static str,
     /// Frames the detector gave no boxes for (tracked without them).
     detection_failures: usize,
@@ -303,16 +319,16 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     if args.sequential {
         for index in 0..count {
             let since = Instant::now();
-            let p = prepare(&sequence, &extractor, &source, index);
+            let p = prepare(&sequence, &extractor, &source, args.dynamic_filter, index);
             consume(p, since, &mut tracker, &mut poses);
         }
     } else {
         let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
         std::thread::scope(|scope| {
-            let (sequence, extractor, source) = (&sequence, &extractor, &source);
+            let (sequence, extractor, source, filter) = (&sequence, &extractor, &source, args.dynamic_filter);
             scope.spawn(move || {
                 for index in 0..count {
-                    if tx.send(prepare(sequence, extractor, source, index)).is_err() {
+                    if tx.send(prepare(sequence, extractor, source, filter, index)).is_err() {
                         break; // the tracker stopped
                     }
                 }
@@ -356,7 +372,11 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         wall_s: wall.elapsed().as_secs_f64(),
         sequential: args.sequential,
         detector: args.detector.clone(),
-        dynamic_filter: if source == BoxSource::None { "none" } else { "box" },
+        dynamic_filter: if source == BoxSource::None {
+            "none"
+        } else {
+            args.dynamic_filter.name()
+        },
         detection_failures,
         frames_with_boxes,
     };

@@ -77,3 +77,116 @@ pub fn box_mask(boxes: &[[f32; 4]], (w, h): (u32, u32)) -> Option<FeatureMask> {
     }
     Some(mask)
 }
+
+/// How features in dynamic boxes are treated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DynamicFilter {
+    /// GY-SLAM's method: no feature is extracted inside a box.
+    Box,
+    /// Inside a box, only the object is dropped: features clearly behind its depth (the
+    /// background seen around a person) are kept.
+    BoxDepth,
+}
+
+impl DynamicFilter {
+    pub fn name(self) -> &'static str {
+        match self {
+            DynamicFilter::Box => "box",
+            DynamicFilter::BoxDepth => "box-depth",
+        }
+    }
+}
+
+/// How far behind the object's near surface a feature must be to count as background (a person
+/// is 0.2-0.5 m deep).
+const OBJECT_DEPTH: f32 = 0.5;
+
+/// The object's depth in a box: the median of the nearest third of its valid readings (the
+/// object fills the box's near side; background lies behind it).
+fn object_depth(b: &[f32; 4], depth: &[f32], width: usize, height: usize) -> Option<f32> {
+    let (x0, y0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
+    let (x1, y1) = ((b[2] as usize).min(width), (b[3] as usize).min(height));
+    let mut values: Vec<f32> = (y0..y1)
+        .step_by(2)
+        .flat_map(|y| (x0..x1).step_by(2).map(move |x| depth[y * width + x]))
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .collect();
+    if values.len() < 10 {
+        return None;
+    }
+    values.sort_by(f32::total_cmp);
+    let near = &values[..values.len().div_ceil(3)];
+    Some(near[near.len() / 2])
+}
+
+/// `BoxDepth`: drop the keypoints on the objects of `boxes` (inside a box and not clearly behind
+/// its object, or without depth). Returns the features kept.
+pub fn drop_object_features(
+    features: gy_orb::Features,
+    boxes: &[[f32; 4]],
+    depth: &[f32],
+    (width, height): (usize, usize),
+) -> gy_orb::Features {
+    if boxes.is_empty() {
+        return features;
+    }
+    let limits: Vec<Option<f32>> = boxes
+        .iter()
+        .map(|b| object_depth(b, depth, width, height).map(|d| d + OBJECT_DEPTH))
+        .collect();
+    let gy_orb::Features { keypoints, descriptors } = features;
+    let mut kept = gy_orb::Features::default();
+    for (k, d) in keypoints.into_iter().zip(descriptors) {
+        let (x, y) = (k.x.round() as usize, k.y.round() as usize);
+        let z = if x < width && y < height {
+            depth[y * width + x]
+        } else {
+            0.0
+        };
+        let on_object = boxes.iter().zip(&limits).any(|(b, limit)| {
+            let inside = k.x >= b[0] && k.x < b[2] && k.y >= b[1] && k.y < b[3];
+            inside && !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l))
+        });
+        if !on_object {
+            kept.keypoints.push(k);
+            kept.descriptors.push(d);
+        }
+    }
+    kept
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_depth_drops_the_object_and_keeps_the_background_behind_it() {
+        let (w, h) = (40usize, 30usize);
+        // Background at 3 m; a "person" at 1 m filling x 10..20 of the box x 5..25.
+        let mut depth = vec![3.0f32; w * h];
+        for y in 0..h {
+            for x in 10..20 {
+                depth[y * w + x] = 1.0;
+            }
+        }
+        let kp = |x: f32, y: f32| gy_orb::KeyPoint {
+            x,
+            y,
+            level: 0,
+            angle: 0.0,
+            response: 1.0,
+            size: 31.0,
+        };
+        let features = gy_orb::Features {
+            keypoints: vec![kp(15.0, 10.0), kp(7.0, 10.0), kp(30.0, 10.0)],
+            descriptors: vec![[0u8; 32]; 3],
+        };
+        let kept = drop_object_features(features, &[[5.0, 0.0, 25.0, 30.0]], &depth, (w, h));
+        let xs: Vec<f32> = kept.keypoints.iter().map(|k| k.x).collect();
+        assert_eq!(
+            xs,
+            vec![7.0, 30.0],
+            "the person's feature goes, the background's and the outside one stay"
+        );
+    }
+}
