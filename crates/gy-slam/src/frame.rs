@@ -6,6 +6,7 @@ use gy_geom::{Se3, Vec3};
 use gy_orb::{undistort_keypoints, undistorted_bounds, Descriptor, FeatureGrid, Features, KeyPoint};
 
 use crate::map::MapPointId;
+use crate::optimize::PoseObservation;
 use crate::rig::Rig;
 
 /// A depth map in metres (0 or non-finite = no reading), row-major.
@@ -99,6 +100,19 @@ impl Frame {
         let (u, v) = self.positions[i];
         let pc = rig.camera.unproject_undistorted(u as f64, v as f64, z as f64);
         Some(pose.inverse_transform_point(&pc.into()).coords)
+    }
+
+    /// Keypoint `i` matched to the world point `point`, as the pose optimiser takes it: its
+    /// undistorted position, the right coordinate where it has depth, its level's information.
+    pub fn pose_observation(&self, i: usize, point: Vec3, rig: &Rig) -> PoseObservation {
+        let (u, v) = self.positions[i];
+        PoseObservation {
+            point,
+            u: u as f64,
+            v: v as f64,
+            right_u: (self.right_u[i] >= 0.0).then_some(self.right_u[i] as f64),
+            inv_sigma2: 1.0 / rig.level_sigma2[self.keypoints[i].level as usize],
+        }
     }
 
     /// Keypoints with a depth reading closer than the close/far threshold.

@@ -10,7 +10,6 @@ use gy_orb::hamming;
 use gy_orb::matcher::TH_LOW;
 
 use crate::map::{KeyFrameId, Map, MapPointId};
-use crate::optimize::{CHI2_MONO, CHI2_STEREO};
 use crate::rig::Rig;
 
 /// Window factor of the fusion search (ORB-SLAM: 3).
@@ -47,16 +46,7 @@ pub fn fuse(map: &mut Map, target: KeyFrameId, points: &[MapPointId], rig: &Rig)
         });
         let mut best = (usize::MAX, u32::MAX);
         for j in candidates {
-            let (ku, kv) = kf.positions[j];
-            let sigma2 = rig.level_sigma2[kf.keypoints[j].level as usize];
-            let mut e2 = (u - ku as f64).powi(2) + (v - kv as f64).powi(2);
-            let bound = if kf.right_u[j] >= 0.0 {
-                e2 += (ur - kf.right_u[j] as f64).powi(2);
-                CHI2_STEREO
-            } else {
-                CHI2_MONO
-            };
-            if e2 > bound * sigma2 {
+            if !kf.fits(j, (u, v, ur), rig) {
                 continue;
             }
             let d = hamming(&mp.descriptor, &kf.descriptors[j]);

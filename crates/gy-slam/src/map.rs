@@ -8,6 +8,7 @@ use gy_geom::{Se3, Vec3};
 use gy_orb::{hamming, Descriptor, FeatureGrid, KeyPoint};
 
 use crate::frame::Frame;
+use crate::optimize::chi2_threshold;
 use crate::rig::Rig;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -84,6 +85,19 @@ impl KeyFrame {
             parent: None,
             boxes: frame.boxes.clone(),
         }
+    }
+
+    /// Whether a predicted `(u, v, u_right)` fits keypoint `i` within the chi-square bound
+    /// (the right coordinate counts where the keypoint has depth).
+    pub fn fits(&self, i: usize, (u, v, ur): (f64, f64, f64), rig: &Rig) -> bool {
+        let (ku, kv) = self.positions[i];
+        let sigma2 = rig.level_sigma2[self.keypoints[i].level as usize];
+        let mut e2 = (u - ku as f64).powi(2) + (v - kv as f64).powi(2);
+        let stereo = self.right_u[i] >= 0.0;
+        if stereo {
+            e2 += (ur - self.right_u[i] as f64).powi(2);
+        }
+        e2 <= chi2_threshold(stereo) * sigma2
     }
 
     pub fn camera_centre(&self) -> Vec3 {

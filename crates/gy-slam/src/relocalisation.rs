@@ -62,17 +62,6 @@ fn matches_with(frame: &Frame, map: &Map, keyframe: KeyFrameId) -> Matches {
         .collect()
 }
 
-fn observation(frame: &Frame, i: usize, point: Vec3, rig: &Rig) -> PoseObservation {
-    let (u, v) = frame.positions[i];
-    PoseObservation {
-        point,
-        u: u as f64,
-        v: v as f64,
-        right_u: (frame.right_u[i] >= 0.0).then_some(frame.right_u[i] as f64),
-        inv_sigma2: 1.0 / rig.level_sigma2[frame.keypoints[i].level as usize],
-    }
-}
-
 /// Try to place `frame` in `map`. On success the frame has its pose and its inlier matches.
 pub fn relocalise(frame: &mut Frame, map: &Map, rig: &Rig) -> bool {
     let mut ranked: Vec<(usize, KeyFrameId, Matches)> = map
@@ -140,7 +129,7 @@ pub fn relocalise(frame: &mut Frame, map: &Map, rig: &Rig) -> bool {
         let observations: Vec<PoseObservation> = best
             .0
             .iter()
-            .map(|&k| observation(frame, matches[k].0, world[k], rig))
+            .map(|&k| frame.pose_observation(matches[k].0, world[k], rig))
             .collect();
         let result = optimize_pose(&best.1, &observations, rig);
         if result.inlier_count < MIN_INLIERS {

@@ -63,3 +63,18 @@ impl Rig {
         u >= 0.0 && v >= 0.0 && u < self.camera.width as f64 && v < self.camera.height as f64
     }
 }
+
+/// The simulator's (and TUM fr3's) camera with ORB-SLAM's pyramid, for tests.
+#[cfg(test)]
+pub(crate) fn test_rig() -> Rig {
+    let camera = PinholeCamera {
+        fx: 535.4,
+        fy: 539.2,
+        cx: 320.1,
+        cy: 247.6,
+        width: 640,
+        height: 480,
+        distortion: Default::default(),
+    };
+    Rig::new(camera, 40.0, 40.0, 1.2, 8)
+}

@@ -315,16 +315,8 @@ impl Tracker {
             let Some(mp) = p.and_then(|p| map.point(p)) else {
                 continue;
             };
-            let (u, v) = frame.positions[i];
-            let level = frame.keypoints[i].level as usize;
             indices.push(i);
-            observations.push(PoseObservation {
-                point: mp.position,
-                u: u as f64,
-                v: v as f64,
-                right_u: (frame.right_u[i] >= 0.0).then_some(frame.right_u[i] as f64),
-                inv_sigma2: 1.0 / self.rig.level_sigma2[level],
-            });
+            observations.push(frame.pose_observation(i, mp.position, &self.rig));
         }
         (indices, observations)
     }

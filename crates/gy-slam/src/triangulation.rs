@@ -14,7 +14,6 @@ use gy_orb::matcher::{rotation_consistent, TH_LOW};
 use nalgebra::{Matrix4, Vector3};
 
 use crate::map::{KeyFrame, KeyFrameId, Map, MapPointId};
-use crate::optimize::{CHI2_MONO, CHI2_STEREO};
 use crate::rig::Rig;
 
 /// Neighbours triangulated against (ORB-SLAM: 10 for stereo and RGB-D).
@@ -53,16 +52,7 @@ fn normalised(rig: &Rig, (u, v): (f32, f32)) -> (f64, f64) {
 fn reprojects(kf: &KeyFrame, i: usize, x: &Vec3, rig: &Rig) -> bool {
     let pc = kf.pose.transform_point(&(*x).into()).coords;
     let Some((u, v)) = rig.project(&pc) else { return false };
-    let (ku, kv) = kf.positions[i];
-    let sigma2 = rig.level_sigma2[kf.keypoints[i].level as usize];
-    let mut e2 = (u - ku as f64).powi(2) + (v - kv as f64).powi(2);
-    if kf.right_u[i] >= 0.0 {
-        let ur = u - rig.bf / pc.z;
-        e2 += (ur - kf.right_u[i] as f64).powi(2);
-        e2 <= CHI2_STEREO * sigma2
-    } else {
-        e2 <= CHI2_MONO * sigma2
-    }
+    kf.fits(i, (u, v, u - rig.bf / pc.z), rig)
 }
 
 /// Pairs of free keypoints `(i in kf1, j in kf2)`.

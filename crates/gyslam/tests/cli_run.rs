@@ -27,6 +27,35 @@ fn simulate(dir: &Path, camera: &str, frames: usize) {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
 }
 
+/// The file names (second column) of a TUM list file of the sequence.
+fn files(seq: &Path, list: &str) -> Vec<String> {
+    std::fs::read_to_string(seq.join(list))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect()
+}
+
+/// ATE RMSE (metres, SE(3)-aligned) of OUT/trajectory.txt against SEQ's ground truth.
+fn ate(seq: &Path, out: &Path) -> f64 {
+    ape_json(&seq.join("groundtruth.txt"), out)["rmse"].as_f64().unwrap()
+}
+
+/// `gyslam eval ape REFERENCE OUT/trajectory.txt -a --json`.
+fn ape_json(reference: &Path, out: &Path) -> serde_json::Value {
+    let e = gyslam(&[
+        "eval",
+        "ape",
+        reference.to_str().unwrap(),
+        out.join("trajectory.txt").to_str().unwrap(),
+        "-a",
+        "--json",
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    serde_json::from_slice(&e.stdout).unwrap()
+}
+
 fn stats(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap()
 }
@@ -67,17 +96,7 @@ fn a_static_sequence_is_tracked_to_under_a_centimetre() {
             .count()
             >= 2
     );
-    let e = gyslam(&[
-        "eval",
-        "ape",
-        seq.join("groundtruth.txt").to_str().unwrap(),
-        out.join("trajectory.txt").to_str().unwrap(),
-        "-a",
-        "--json",
-    ]);
-    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-    let ape: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
-    let rmse = ape["rmse"].as_f64().unwrap();
+    let rmse = ate(&seq, &out);
     assert!(rmse < 0.01, "ATE RMSE {rmse} m");
 }
 
@@ -108,24 +127,14 @@ fn bad_frames_are_skipped_or_lost_and_the_run_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
     let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
     simulate(&seq, "xyz", 30);
-    let rgb: Vec<String> = std::fs::read_to_string(seq.join("rgb.txt"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
-        .collect();
+    let rgb: Vec<String> = files(&seq, "rgb.txt");
     // A missing file, a corrupt PNG, a black frame, a frame without depth.
     std::fs::remove_file(seq.join(&rgb[5])).unwrap();
     std::fs::write(seq.join(&rgb[10]), b"not a png").unwrap();
     let black = image::RgbImage::new(640, 480);
     black.save(seq.join(&rgb[20])).unwrap();
     // And a frame whose depth image has no valid reading at all.
-    let depth: Vec<String> = std::fs::read_to_string(seq.join("depth.txt"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
-        .collect();
+    let depth: Vec<String> = files(&seq, "depth.txt");
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(640, 480)
         .save(seq.join(&depth[15]))
         .unwrap();
@@ -202,16 +211,7 @@ fn icl_living_room_follows_open3d_to_within_five_centimetres() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(stats(&out)["lost"], 0);
     // Open3D's reconstruction is a peer's result, not ground truth (the file says so).
-    let e = gyslam(&[
-        "eval",
-        "ape",
-        seq.join("trajectory_open3d_reconstruction.txt").to_str().unwrap(),
-        out.join("trajectory.txt").to_str().unwrap(),
-        "-a",
-        "--json",
-    ]);
-    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-    let ape: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    let ape = ape_json(&seq.join("trajectory_open3d_reconstruction.txt"), &out);
     assert_eq!(ape["pairs"], 211);
     let rmse = ape["rmse"].as_f64().unwrap();
     assert!(rmse < 0.05, "ATE RMSE against Open3D {rmse} m");
@@ -222,12 +222,7 @@ fn after_black_frames_tracking_relocalises_in_the_same_map() {
     let tmp = tempfile::tempdir().unwrap();
     let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
     simulate(&seq, "xyz", 150);
-    let rgb: Vec<String> = std::fs::read_to_string(seq.join("rgb.txt"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
-        .collect();
+    let rgb: Vec<String> = files(&seq, "rgb.txt");
     // Half a second of black frames (lens covered): tracking is lost, then must come back by
     // relocalisation (well inside the one second after which a new map would start).
     for name in &rgb[70..85] {
@@ -245,16 +240,8 @@ fn after_black_frames_tracking_relocalises_in_the_same_map() {
     assert_eq!(s["maps"], 1, "{s}");
     assert_eq!(s["lost"], 15, "{s}");
     assert_eq!(s["tracked"], 135, "{s}");
-    let e = gyslam(&[
-        "eval",
-        "ape",
-        seq.join("groundtruth.txt").to_str().unwrap(),
-        out.join("trajectory.txt").to_str().unwrap(),
-        "-a",
-        "--json",
-    ]);
-    let ape: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
-    assert!(ape["rmse"].as_f64().unwrap() < 0.01, "{ape}");
+    let rmse = ate(&seq, &out);
+    assert!(rmse < 0.01, "ATE RMSE {rmse} m");
 }
 
 #[test]
@@ -299,20 +286,6 @@ fn simulate_walking(dir: &Path, frames: usize) {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
 }
 
-fn ate(seq: &Path, out: &Path) -> f64 {
-    let e = gyslam(&[
-        "eval",
-        "ape",
-        seq.join("groundtruth.txt").to_str().unwrap(),
-        out.join("trajectory.txt").to_str().unwrap(),
-        "-a",
-        "--json",
-    ]);
-    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
-    v["rmse"].as_f64().unwrap()
-}
-
 #[test]
 fn boxes_from_labels_keep_walking_people_out_of_tracking() {
     let tmp = tempfile::tempdir().unwrap();
@@ -346,12 +319,7 @@ fn a_bad_labels_file_is_reported_and_the_frame_tracked_without_boxes() {
     let tmp = tempfile::tempdir().unwrap();
     let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
     simulate_walking(&seq, 20);
-    let rgb: Vec<String> = std::fs::read_to_string(seq.join("rgb.txt"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
-        .collect();
+    let rgb: Vec<String> = files(&seq, "rgb.txt");
     let stem = Path::new(&rgb[7]).file_stem().unwrap().to_str().unwrap().to_string();
     let bad = seq.join("labels").join(format!("{stem}.txt"));
     std::fs::write(&bad, "0 0.5 0.5 0.2 0.2\n0 0.5 oops 0.2 0.2\n").unwrap();

@@ -13,7 +13,7 @@ use gy_geom::{Se3, Vec3};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x6, Matrix6, Matrix6x3, Vector3, Vector6};
 
 use super::pose::retract;
-use super::reprojection::{huber_weight, point_jacobian_pose, project_stereo, CHI2_MONO, CHI2_STEREO};
+use super::reprojection::{chi2_threshold, huber_cost, huber_weight, point_jacobian_pose, project_stereo};
 use crate::rig::Rig;
 
 /// Information of a depth-backed observation's disparity relative to its pixel coordinates.
@@ -51,11 +51,7 @@ pub struct BaObservation {
 
 impl BaObservation {
     pub fn threshold(&self) -> f64 {
-        if self.right_u.is_some() {
-            CHI2_STEREO
-        } else {
-            CHI2_MONO
-        }
+        chi2_threshold(self.right_u.is_some())
     }
 }
 
@@ -125,14 +121,8 @@ impl<'a> BundleAdjuster<'a> {
                 .problem
                 .linearise(o, &cameras[o.camera].pose, &points[o.point], self.rig)
             {
-                Some((_, chi2, ..)) => {
-                    let d2 = o.threshold();
-                    total += if robust && chi2 > d2 {
-                        2.0 * (d2 * chi2).sqrt() - d2
-                    } else {
-                        chi2
-                    };
-                }
+                Some((_, chi2, ..)) if robust => total += huber_cost(chi2, o.threshold()),
+                Some((_, chi2, ..)) => total += chi2,
                 None => total += 1e6,
             }
         }
@@ -269,20 +259,10 @@ impl<'a> BundleAdjuster<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use gy_geom::PinholeCamera;
     use nalgebra::{Translation3, UnitQuaternion};
 
     fn rig() -> Rig {
-        let camera = PinholeCamera {
-            fx: 535.4,
-            fy: 539.2,
-            cx: 320.1,
-            cy: 247.6,
-            width: 640,
-            height: 480,
-            distortion: Default::default(),
-        };
-        Rig::new(camera, 40.0, 40.0, 1.2, 8)
+        crate::rig::test_rig()
     }
 
     struct Rng(u64);

@@ -8,4 +8,4 @@ mod reprojection;
 
 pub use bundle::{BaCamera, BaObservation, BaProblem, BundleAdjuster};
 pub use pose::{optimize_pose, PoseObservation, PoseResult};
-pub use reprojection::{huber_weight, CHI2_MONO, CHI2_STEREO};
+pub use reprojection::{chi2_threshold, huber_cost, huber_weight, CHI2_MONO, CHI2_STEREO};

@@ -7,7 +7,7 @@
 use gy_geom::{Se3, Vec3};
 use nalgebra::{Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6};
 
-use super::reprojection::{huber_weight, point_jacobian_pose, project_stereo, CHI2_MONO, CHI2_STEREO};
+use super::reprojection::{chi2_threshold, huber_cost, huber_weight, point_jacobian_pose, project_stereo};
 use crate::rig::Rig;
 
 /// One matched map point as the pose optimiser sees it.
@@ -48,11 +48,7 @@ fn error(o: &PoseObservation, pose: &Se3, rig: &Rig) -> Option<(f64, Vector3<f64
 }
 
 fn threshold(o: &PoseObservation) -> f64 {
-    if o.right_u.is_some() {
-        CHI2_STEREO
-    } else {
-        CHI2_MONO
-    }
+    chi2_threshold(o.right_u.is_some())
 }
 
 /// Robust cost of the inliers at `pose`.
@@ -61,14 +57,8 @@ fn cost(obs: &[PoseObservation], inliers: &[bool], pose: &Se3, rig: &Rig, robust
         .zip(inliers)
         .filter(|(_, &keep)| keep)
         .map(|(o, _)| match error(o, pose, rig) {
-            Some((chi2, _, _)) => {
-                let d2 = threshold(o);
-                if robust && chi2 > d2 {
-                    2.0 * (d2 * chi2).sqrt() - d2
-                } else {
-                    chi2
-                }
-            }
+            Some((chi2, _, _)) if robust => huber_cost(chi2, threshold(o)),
+            Some((chi2, _, _)) => chi2,
             // Behind the camera: as bad as a far outlier.
             None => 1e6,
         })
@@ -167,19 +157,9 @@ pub fn optimize_pose(initial: &Se3, observations: &[PoseObservation], rig: &Rig)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use gy_geom::PinholeCamera;
 
     fn rig() -> Rig {
-        let camera = PinholeCamera {
-            fx: 535.4,
-            fy: 539.2,
-            cx: 320.1,
-            cy: 247.6,
-            width: 640,
-            height: 480,
-            distortion: Default::default(),
-        };
-        Rig::new(camera, 40.0, 40.0, 1.2, 8)
+        crate::rig::test_rig()
     }
 
     #[test]

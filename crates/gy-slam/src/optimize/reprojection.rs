@@ -13,6 +13,27 @@ pub const CHI2_MONO: f64 = 5.991;
 /// 95% chi-square quantile for 3 degrees of freedom (u, v, u_right).
 pub const CHI2_STEREO: f64 = 7.815;
 
+/// The chi-square bound of an observation: stereo (depth-backed) or monocular.
+#[inline]
+pub fn chi2_threshold(stereo: bool) -> f64 {
+    if stereo {
+        CHI2_STEREO
+    } else {
+        CHI2_MONO
+    }
+}
+
+/// The Huber cost of a squared (information-weighted) error `chi2` with threshold `delta2`:
+/// quadratic inside, linear outside.
+#[inline]
+pub fn huber_cost(chi2: f64, delta2: f64) -> f64 {
+    if chi2 <= delta2 {
+        chi2
+    } else {
+        2.0 * (delta2 * chi2).sqrt() - delta2
+    }
+}
+
 /// Huber weight for a squared (information-weighted) error `chi2` with threshold `delta2`:
 /// 1 inside, `delta / |e|` outside.
 #[inline]
