@@ -9,6 +9,13 @@ pub enum DenseError {
         #[source]
         source: std::io::Error,
     },
+    /// An output that cannot be written (not the user's input at fault).
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     /// A file whose content is not what its format says (header, layout, truncation).
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
@@ -22,6 +29,13 @@ impl DenseError {
         DenseError::Format {
             path: path.into(),
             message: message.into(),
+        }
+    }
+
+    pub fn write(path: impl Into<PathBuf>, source: std::io::Error) -> DenseError {
+        DenseError::Write {
+            path: path.into(),
+            source,
         }
     }
 

@@ -26,7 +26,10 @@ pub fn read_cloud(path: impl AsRef<std::path::Path>) -> Result<PointCloud> {
     match extension(path).as_str() {
         "pcd" => read_pcd(path),
         "ply" => read_ply(path),
-        other => Err(DenseError::format(path, format!("unknown cloud extension '{other}' (pcd, ply)"))),
+        other => Err(DenseError::format(
+            path,
+            format!("unknown cloud extension '{other}' (pcd, ply)"),
+        )),
     }
 }
 
@@ -36,7 +39,10 @@ pub fn write_cloud(path: impl AsRef<std::path::Path>, cloud: &PointCloud) -> Res
     match extension(path).as_str() {
         "pcd" => write_pcd(path, cloud),
         "ply" => write_ply(path, cloud),
-        other => Err(DenseError::format(path, format!("unknown cloud extension '{other}' (pcd, ply)"))),
+        other => Err(DenseError::format(
+            path,
+            format!("unknown cloud extension '{other}' (pcd, ply)"),
+        )),
     }
 }
 

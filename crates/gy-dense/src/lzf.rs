@@ -38,7 +38,9 @@ pub fn decompress(input: &[u8], expected: usize) -> Result<Vec<u8>, String> {
             }
         }
         if out.len() > expected {
-            return Err(format!("LZF data decompresses to more than the {expected} bytes announced"));
+            return Err(format!(
+                "LZF data decompresses to more than the {expected} bytes announced"
+            ));
         }
     }
     if out.len() != expected {

@@ -83,7 +83,10 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
         let rest: Vec<&str> = words.collect();
         let numbers = |what: &str| -> Result<Vec<usize>> {
             rest.iter()
-                .map(|w| w.parse::<usize>().map_err(|_| err(line_no, format!("{what}: '{w}' is not a count"))))
+                .map(|w| {
+                    w.parse::<usize>()
+                        .map_err(|_| err(line_no, format!("{what}: '{w}' is not a count")))
+                })
                 .collect()
         };
         match key {
@@ -98,7 +101,10 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
             "DATA" => {
                 let data = rest.first().copied().unwrap_or("").to_string();
                 if !matches!(data.as_str(), "ascii" | "binary" | "binary_compressed") {
-                    return Err(err(line_no, format!("unknown DATA kind '{data}' (ascii, binary, binary_compressed)")));
+                    return Err(err(
+                        line_no,
+                        format!("unknown DATA kind '{data}' (ascii, binary, binary_compressed)"),
+                    ));
                 }
                 let names = names.ok_or_else(|| err(line_no, "no FIELDS line".into()))?;
                 let sizes = sizes.ok_or_else(|| err(line_no, "no SIZE line".into()))?;
@@ -132,7 +138,10 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
                     if !ok || counts[i] == 0 {
                         return Err(err(
                             line_no,
-                            format!("field {}: unsupported SIZE {} TYPE {} COUNT {}", names[i], sizes[i], types[i], counts[i]),
+                            format!(
+                                "field {}: unsupported SIZE {} TYPE {} COUNT {}",
+                                names[i], sizes[i], types[i], counts[i]
+                            ),
                         ));
                     }
                     fields.push(Field {
@@ -184,7 +193,9 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             ));
         }
     };
-    let rgb = find("rgb").or_else(|| find("rgba")).filter(|&i| header.fields[i].size == 4);
+    let rgb = find("rgb")
+        .or_else(|| find("rgba"))
+        .filter(|&i| header.fields[i].size == 4);
     let n = header.points;
     let data = &bytes[header.data_start..];
     let mut cloud = PointCloud {
@@ -198,7 +209,10 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             if data.len() < need {
                 return Err(DenseError::format(
                     path,
-                    format!("truncated: {n} points need {need} bytes of data, the file has {}", data.len()),
+                    format!(
+                        "truncated: {n} points need {need} bytes of data, the file has {}",
+                        data.len()
+                    ),
                 ));
             }
             for i in 0..n {
@@ -210,20 +224,29 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<PointCloud> {
         _ => {
             // binary_compressed: sizes, then LZF of the fields one after another (structure of arrays).
             if data.len() < 8 {
-                return Err(DenseError::format(path, "truncated: binary_compressed data has no size words"));
+                return Err(DenseError::format(
+                    path,
+                    "truncated: binary_compressed data has no size words",
+                ));
             }
             let compressed = u32::from_le_bytes(data[0..4].try_into().unwrap()) as usize;
             let raw = u32::from_le_bytes(data[4..8].try_into().unwrap()) as usize;
             let stream = data.get(8..8 + compressed).ok_or_else(|| {
                 DenseError::format(
                     path,
-                    format!("truncated: {compressed} compressed bytes announced, {} present", data.len() - 8),
+                    format!(
+                        "truncated: {compressed} compressed bytes announced, {} present",
+                        data.len() - 8
+                    ),
                 )
             })?;
             if raw != n * header.point_bytes {
                 return Err(DenseError::format(
                     path,
-                    format!("binary_compressed: {raw} bytes announced, {n} points of {} bytes expected", header.point_bytes),
+                    format!(
+                        "binary_compressed: {raw} bytes announced, {n} points of {} bytes expected",
+                        header.point_bytes
+                    ),
                 ));
             }
             let soa = lzf::decompress(stream, raw).map_err(|m| DenseError::format(path, m))?;
@@ -273,7 +296,10 @@ fn read_ascii(
     let mut rows = text.lines().filter(|l| !l.trim().is_empty());
     for i in 0..header.points {
         let line = rows.next().ok_or_else(|| {
-            DenseError::format(path, format!("truncated: {} points announced, {i} present", header.points))
+            DenseError::format(
+                path,
+                format!("truncated: {} points announced, {i} present", header.points),
+            )
         })?;
         let words: Vec<&str> = line.split_whitespace().collect();
         if words.len() != columns {
@@ -285,10 +311,18 @@ fn read_ascii(
         let value = |f: usize| -> Result<f64> {
             let w = words[column[f]];
             w.parse::<f64>()
-                .or_else(|_| if w.eq_ignore_ascii_case("nan") { Ok(f64::NAN) } else { Err(()) })
+                .or_else(|_| {
+                    if w.eq_ignore_ascii_case("nan") {
+                        Ok(f64::NAN)
+                    } else {
+                        Err(())
+                    }
+                })
                 .map_err(|_| DenseError::format(path, format!("point {i}: '{w}' is not a number")))
         };
-        cloud.points.push([value(xyz[0])? as f32, value(xyz[1])? as f32, value(xyz[2])? as f32]);
+        cloud
+            .points
+            .push([value(xyz[0])? as f32, value(xyz[1])? as f32, value(xyz[2])? as f32]);
         if let (Some(colors), Some(f)) = (&mut cloud.colors, rgb) {
             // PCL writes a float rgb field as the float whose bytes are the packed colour.
             let v = value(f)?;
@@ -331,7 +365,7 @@ pub fn pcd_bytes(cloud: &PointCloud) -> Vec<u8> {
 
 pub fn write_pcd(path: impl AsRef<Path>, cloud: &PointCloud) -> Result<()> {
     let path = path.as_ref();
-    std::fs::write(path, pcd_bytes(cloud)).map_err(|e| DenseError::io(path, e))
+    std::fs::write(path, pcd_bytes(cloud)).map_err(|e| DenseError::write(path, e))
 }
 
 #[cfg(test)]

@@ -49,7 +49,11 @@ impl Scalar {
         macro_rules! num {
             ($t:ty, $n:expr) => {{
                 let a: [u8; $n] = b[..$n].try_into().unwrap();
-                (if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+                (if big {
+                    <$t>::from_be_bytes(a)
+                } else {
+                    <$t>::from_le_bytes(a)
+                }) as f64
             }};
         }
         match self {
@@ -169,13 +173,16 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             for row in 0..element.count {
                 match format {
                     Format::Ascii => {
-                        text_rows.as_mut().unwrap().next().ok_or_else(|| {
-                            err(format!("truncated in element {} at row {row}", element.name))
-                        })?;
+                        text_rows
+                            .as_mut()
+                            .unwrap()
+                            .next()
+                            .ok_or_else(|| err(format!("truncated in element {} at row {row}", element.name)))?;
                     }
-                    _ => data = skip_binary_row(data, element, format == Format::Big).ok_or_else(|| {
-                        err(format!("truncated in element {} at row {row}", element.name))
-                    })?,
+                    _ => {
+                        data = skip_binary_row(data, element, format == Format::Big)
+                            .ok_or_else(|| err(format!("truncated in element {} at row {row}", element.name)))?
+                    }
                 }
             }
             continue;
@@ -202,7 +209,10 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<PointCloud> {
                     Property::Scalar(n, _) | Property::List(n, ..) => n.clone(),
                 })
                 .collect();
-            return Err(err(format!("unknown vertex layout [{}]: x, y and z are needed", names.join(" "))));
+            return Err(err(format!(
+                "unknown vertex layout [{}]: x, y and z are needed",
+                names.join(" ")
+            )));
         };
         let rgb = match (column.get("red"), column.get("green"), column.get("blue")) {
             (Some(r), Some(g), Some(b)) => Some([*r, *g, *b]),
@@ -234,9 +244,11 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<PointCloud> {
                             .parse::<f64>()
                             .map_err(|_| err(format!("vertex {i}: '{}' is not a number", words[k])))
                     };
-                    cloud
-                        .points
-                        .push([value(xyz[0].0)? as f32, value(xyz[1].0)? as f32, value(xyz[2].0)? as f32]);
+                    cloud.points.push([
+                        value(xyz[0].0)? as f32,
+                        value(xyz[1].0)? as f32,
+                        value(xyz[2].0)? as f32,
+                    ]);
                     if let (Some(c), Some(rgb)) = (&mut cloud.colors, rgb) {
                         c.push([value(rgb[0].0)? as u8, value(rgb[1].0)? as u8, value(rgb[2].0)? as u8]);
                     }
@@ -254,7 +266,9 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<PointCloud> {
                 for i in 0..n {
                     let row = &data[i * row_bytes..];
                     let v = |c: &(usize, usize, Scalar)| c.2.decode(&row[c.1..], big);
-                    cloud.points.push([v(&xyz[0]) as f32, v(&xyz[1]) as f32, v(&xyz[2]) as f32]);
+                    cloud
+                        .points
+                        .push([v(&xyz[0]) as f32, v(&xyz[1]) as f32, v(&xyz[2]) as f32]);
                     if let (Some(c), Some(rgb)) = (&mut cloud.colors, rgb) {
                         c.push([v(&rgb[0]) as u8, v(&rgb[1]) as u8, v(&rgb[2]) as u8]);
                     }
@@ -306,7 +320,7 @@ pub fn ply_bytes(cloud: &PointCloud) -> Vec<u8> {
 
 pub fn write_ply(path: impl AsRef<Path>, cloud: &PointCloud) -> Result<()> {
     let path = path.as_ref();
-    std::fs::write(path, ply_bytes(cloud)).map_err(|e| DenseError::io(path, e))
+    std::fs::write(path, ply_bytes(cloud)).map_err(|e| DenseError::write(path, e))
 }
 
 #[cfg(test)]
@@ -332,8 +346,11 @@ mod tests {
         let bytes = ply_bytes(&c);
         let e = parse_ply(&bytes[..bytes.len() - 1], Path::new("t.ply")).unwrap_err();
         assert!(e.to_string().contains("t.ply: truncated"), "{e}");
-        let e = parse_ply(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float a\nend_header\n1\n", Path::new("u.ply"))
-            .unwrap_err();
+        let e = parse_ply(
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float a\nend_header\n1\n",
+            Path::new("u.ply"),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("unknown vertex layout [a]"), "{e}");
         assert!(parse_ply(b"PK\x03\x04", Path::new("z.ply")).is_err());
     }

@@ -17,10 +17,14 @@ use crate::error::{DenseError, Result};
 /// with distance 0; a NaN point is of no use in a map).
 pub fn sor_inliers(cloud: &PointCloud, mean_k: usize, std_mul: f64) -> Result<(Vec<usize>, f64)> {
     if mean_k == 0 {
-        return Err(DenseError::Invalid("statistical outlier removal: mean_k must be >= 1".into()));
+        return Err(DenseError::Invalid(
+            "statistical outlier removal: mean_k must be >= 1".into(),
+        ));
     }
     if !std_mul.is_finite() {
-        return Err(DenseError::Invalid(format!("statistical outlier removal: std_mul {std_mul} is not finite")));
+        return Err(DenseError::Invalid(format!(
+            "statistical outlier removal: std_mul {std_mul} is not finite"
+        )));
     }
     let finite: Vec<usize> = (0..cloud.len())
         .filter(|&i| cloud.points[i].iter().all(|v| v.is_finite()))
@@ -32,8 +36,8 @@ pub fn sor_inliers(cloud: &PointCloud, mean_k: usize, std_mul: f64) -> Result<(V
         )));
     }
     let points: Vec<[f32; 3]> = finite.iter().map(|&i| cloud.points[i]).collect();
-    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&points)
-        .map_err(|e| DenseError::Invalid(format!("k-d tree: {e:?}")))?;
+    let tree: ImmutableKdTree<f32, 3> =
+        ImmutableKdTree::new_from_slice(&points).map_err(|e| DenseError::Invalid(format!("k-d tree: {e:?}")))?;
     let k = NonZero::new(mean_k + 1).expect("mean_k + 1 > 0");
     // One more neighbour than mean_k: the query point finds itself first.
     let distances: Vec<f32> = points

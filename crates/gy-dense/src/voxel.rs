@@ -9,7 +9,9 @@ use crate::error::{DenseError, Result};
 /// Down-sample `cloud` to one point per `leaf`-sized voxel (non-finite points are dropped).
 pub fn voxel_grid(cloud: &PointCloud, leaf: [f32; 3]) -> Result<PointCloud> {
     if leaf.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
-        return Err(DenseError::Invalid(format!("voxel leaf size {leaf:?}: every side must be > 0")));
+        return Err(DenseError::Invalid(format!(
+            "voxel leaf size {leaf:?}: every side must be > 0"
+        )));
     }
     let inverse = leaf.map(|l| 1.0f32 / l);
     let Some((lo, hi)) = cloud.bounds() else {
@@ -75,7 +77,12 @@ mod tests {
     #[test]
     fn one_centroid_per_voxel() {
         let cloud = PointCloud {
-            points: vec![[0.01, 0.01, 0.01], [0.03, 0.05, 0.07], [0.15, 0.0, 0.0], [f32::NAN, 0.0, 0.0]],
+            points: vec![
+                [0.01, 0.01, 0.01],
+                [0.03, 0.05, 0.07],
+                [0.15, 0.0, 0.0],
+                [f32::NAN, 0.0, 0.0],
+            ],
             colors: Some(vec![[10, 20, 30], [21, 40, 60], [0, 0, 0], [1, 1, 1]]),
         };
         let out = voxel_grid(&cloud, [0.1; 3]).unwrap();

@@ -45,10 +45,14 @@ fn scans() -> Vec<([f32; 3], f64, Vec<[f32; 3]>)> {
             let u: f32 = rng.gen_range(-2.0..2.0);
             let v: f32 = rng.gen_range(-1.0..1.5);
             let p = match rng.gen_range(0..4) {
-                0 => [u, v, 3.0],                       // far wall
+                0 => [u, v, 3.0],                        // far wall
                 1 => [-2.0, v, rng.gen_range(0.0..3.0)], // side wall
                 2 => [u, 1.5, rng.gen_range(0.0..3.0)],  // floor
-                _ => [rng.gen_range(-0.5..0.5), rng.gen_range(0.5..1.5), rng.gen_range(1.0..1.6)], // a crate
+                _ => [
+                    rng.gen_range(-0.5..0.5),
+                    rng.gen_range(0.5..1.5),
+                    rng.gen_range(1.0..1.6),
+                ], // a crate
             };
             points.push(p);
         }
@@ -62,13 +66,21 @@ fn scans() -> Vec<([f32; 3], f64, Vec<[f32; 3]>)> {
 #[test]
 fn bt_files_are_byte_identical_to_octomaps() {
     let dir = tempfile::tempdir().unwrap();
-    let Some(reference) = reference_binary(dir.path()) else { return };
+    let Some(reference) = reference_binary(dir.path()) else {
+        return;
+    };
     let resolution = 0.05;
     let mut text = format!("res {resolution}\n");
     let mut ours = OcTree::new(resolution);
     for (origin, max_range, points) in scans() {
         // {:e} prints the shortest text that reads back as the same f32.
-        text += &format!("scan {:e} {:e} {:e} {max_range} {}\n", origin[0], origin[1], origin[2], points.len());
+        text += &format!(
+            "scan {:e} {:e} {:e} {max_range} {}\n",
+            origin[0],
+            origin[1],
+            origin[2],
+            points.len()
+        );
         for p in &points {
             text += &format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]);
         }
@@ -107,7 +119,10 @@ fn bt_files_are_byte_identical_to_octomaps() {
     assert!(out.status.success());
     let pruned = gy_dense::octree::parse_bt(&mine, Path::new("ours.bt")).unwrap();
     let leaves = pruned.leaves();
-    let occupied = leaves.iter().filter(|l| pruned.is_occupied_log_odds(l.log_odds)).count();
+    let occupied = leaves
+        .iter()
+        .filter(|l| pruned.is_occupied_log_odds(l.log_odds))
+        .count();
     assert_eq!(
         String::from_utf8_lossy(&out.stdout).trim(),
         format!("size {} leaves {} occupied {occupied}", pruned.size(), leaves.len())
@@ -116,7 +131,11 @@ fn bt_files_are_byte_identical_to_octomaps() {
     // octomap-tools' convert_octree reads it too.
     if Command::new("convert_octree").arg("--help").output().is_ok() {
         let ot = dir.path().join("ours.ot");
-        let out = Command::new("convert_octree").arg(&ours_path).arg(&ot).output().unwrap();
+        let out = Command::new("convert_octree")
+            .arg(&ours_path)
+            .arg(&ot)
+            .output()
+            .unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         assert!(ot.is_file());
     } else {

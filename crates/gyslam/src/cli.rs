@@ -34,11 +34,58 @@ pub enum Command {
     Detect(DetectArgs),
     /// Run RGB-D SLAM on a sequence (TUM layout): trajectory, keyframes, statistics.
     Run(RunArgs),
+    /// Point-cloud tools with PCL's semantics: statistical outlier removal, voxel grid, info.
+    Cloud {
+        #[command(subcommand)]
+        command: CloudCommand,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         command: BenchCommand,
     },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CloudCommand {
+    /// Statistical outlier removal (pcl::StatisticalOutlierRemoval): a point goes when its mean
+    /// distance to its K nearest neighbours exceeds mean + S x stddev over all points.
+    Sor(SorArgs),
+    /// Voxel grid down-sampling (pcl::VoxelGrid): one point per voxel, at its points' centroid.
+    Voxel(VoxelArgs),
+    /// Point count, bounds and fields of a cloud.
+    Info(CloudInfoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SorArgs {
+    /// Input cloud (.pcd or .ply).
+    pub input: PathBuf,
+    /// Output cloud (.pcd or .ply).
+    pub output: PathBuf,
+    #[arg(long, default_value_t = 50)]
+    pub mean_k: usize,
+    #[arg(long, default_value_t = 1.0)]
+    pub std_mul: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct VoxelArgs {
+    /// Input cloud (.pcd or .ply).
+    pub input: PathBuf,
+    /// Output cloud (.pcd or .ply).
+    pub output: PathBuf,
+    /// Voxel side in metres: one value, or x,y,z.
+    #[arg(long, default_value = "0.01")]
+    pub leaf: String,
+}
+
+#[derive(Debug, Args)]
+pub struct CloudInfoArgs {
+    pub input: PathBuf,
+    /// Print {"points","colored","min","max"}.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -2,6 +2,7 @@
 //! cannot be evaluated), 1 for everything else (e.g. an output that cannot be written). clap
 //! itself exits with 2 on usage errors.
 
+use gy_dense::DenseError;
 use gy_eval::EvalError;
 use gy_io::IoError;
 
@@ -18,6 +19,12 @@ pub fn code_for(err: &anyhow::Error) -> i32 {
         if let Some(io) = cause.downcast_ref::<IoError>() {
             return match io {
                 IoError::Write { .. } => FAILURE,
+                _ => BAD_INPUT,
+            };
+        }
+        if let Some(dense) = cause.downcast_ref::<DenseError>() {
+            return match dense {
+                DenseError::Write { .. } => FAILURE,
                 _ => BAD_INPUT,
             };
         }

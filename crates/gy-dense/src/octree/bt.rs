@@ -81,7 +81,7 @@ impl OcTree {
 
     pub fn write_bt(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        std::fs::write(path, self.bt_bytes()).map_err(|e| DenseError::io(path, e))
+        std::fs::write(path, self.bt_bytes()).map_err(|e| DenseError::write(path, e))
     }
 }
 
@@ -105,7 +105,9 @@ pub fn parse_bt(bytes: &[u8], path: &Path) -> Result<OcTree> {
             .map(|e| pos + e)
             .ok_or_else(|| err("no 'data' line: truncated header".into()))?;
         line_no += 1;
-        let line = String::from_utf8_lossy(&bytes[pos..end]).trim_end_matches('\r').to_string();
+        let line = String::from_utf8_lossy(&bytes[pos..end])
+            .trim_end_matches('\r')
+            .to_string();
         pos = end + 1;
         if line_no == 1 {
             if !line.starts_with(HEADER) {
@@ -150,7 +152,10 @@ pub fn parse_bt(bytes: &[u8], path: &Path) -> Result<OcTree> {
     let mut tree = OcTree::new(res);
     if size > 0 {
         let root = tree.new_root();
-        let mut reader = Reader { data: &bytes[pos..], at: 0 };
+        let mut reader = Reader {
+            data: &bytes[pos..],
+            at: 0,
+        };
         tree.read_node(root, &mut reader, 0)
             .map_err(|m| err(format!("{m} (byte {} of the data)", reader.at)))?;
         // Bytes after the tree are ignored, as OctoMap ignores them.
@@ -225,7 +230,11 @@ mod tests {
         let back = parse_bt(&bytes, Path::new("t.bt")).unwrap();
         assert_eq!(back.bt_bytes(), bytes);
         let text = String::from_utf8_lossy(&bytes);
-        let wrong = text.replacen(&format!("size {}", back.size()), &format!("size {}", back.size() + 1), 1);
+        let wrong = text.replacen(
+            &format!("size {}", back.size()),
+            &format!("size {}", back.size() + 1),
+            1,
+        );
         let mut wrong_bytes = wrong.as_bytes()[..wrong.find("data\n").unwrap() + 5].to_vec();
         wrong_bytes.extend_from_slice(&bytes[text.find("data\n").unwrap() + 5..]);
         let e = parse_bt(&wrong_bytes, Path::new("w.bt")).unwrap_err();

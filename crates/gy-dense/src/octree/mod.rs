@@ -368,7 +368,11 @@ impl OcTree {
         let mut stack = vec![self.root];
         while let Some(n) = stack.pop() {
             let v = self.nodes[n as usize].log_odds;
-            self.nodes[n as usize].log_odds = if v >= self.log.occupied { self.log.max } else { self.log.min };
+            self.nodes[n as usize].log_odds = if v >= self.log.occupied {
+                self.log.max
+            } else {
+                self.log.min
+            };
             let b = self.nodes[n as usize].children;
             if b != NONE {
                 stack.extend(self.blocks[b as usize].iter().copied().filter(|&c| c != NONE));
@@ -413,7 +417,11 @@ impl OcTree {
         while let Some((n, depth, key)) = stack.pop() {
             let node = self.nodes[n as usize];
             if node.children == NONE {
-                let half = if depth == TREE_DEPTH { 0.5 } else { (1u32 << (TREE_DEPTH - depth - 1)) as f64 };
+                let half = if depth == TREE_DEPTH {
+                    0.5
+                } else {
+                    (1u32 << (TREE_DEPTH - depth - 1)) as f64
+                };
                 let center = key.map(|k| ((k as i32 - TREE_MAX_VAL) as f64 + half) * self.resolution);
                 let center = if depth == 0 { [0.0; 3] } else { center };
                 out.push(Leaf {
@@ -487,7 +495,14 @@ mod tests {
         // Eight cells of one depth-15 cube, hit until clamped: they prune into their parent.
         for _ in 0..10 {
             for pos in 0..8u16 {
-                t.update([base[0] + (pos & 1), base[1] + ((pos >> 1) & 1), base[2] + ((pos >> 2) & 1)], true);
+                t.update(
+                    [
+                        base[0] + (pos & 1),
+                        base[1] + ((pos >> 1) & 1),
+                        base[2] + ((pos >> 2) & 1),
+                    ],
+                    true,
+                );
             }
         }
         let leaves = t.leaves();

@@ -1,4 +1,5 @@
 pub mod bench;
+pub mod cloud;
 pub mod demo;
 pub mod detect;
 pub mod detect_run;

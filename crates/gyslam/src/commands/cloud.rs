@@ -1,0 +1,85 @@
+//! `gyslam cloud sor|voxel|info`: gy-dense's PCL-semantics filters on cloud files.
+
+use anyhow::{Context, Result};
+use gy_dense::{read_cloud, statistical_outlier_removal, voxel_grid, write_cloud};
+
+use crate::cli::{CloudCommand, CloudInfoArgs, SorArgs, VoxelArgs};
+use crate::exit::BadInput;
+
+pub fn run(command: CloudCommand) -> Result<()> {
+    match command {
+        CloudCommand::Sor(args) => sor(args),
+        CloudCommand::Voxel(args) => voxel(args),
+        CloudCommand::Info(args) => info(args),
+    }
+}
+
+fn sor(args: SorArgs) -> Result<()> {
+    let cloud = read_cloud(&args.input)?;
+    let out = statistical_outlier_removal(&cloud, args.mean_k, args.std_mul)
+        .with_context(|| format!("{}", args.input.display()))?;
+    write_cloud(&args.output, &out)?;
+    eprintln!(
+        "{}: {} points -> {}: {} points ({} removed)",
+        args.input.display(),
+        cloud.len(),
+        args.output.display(),
+        out.len(),
+        cloud.len() - out.len()
+    );
+    Ok(())
+}
+
+/// `L` or `x,y,z`, in metres.
+pub fn parse_leaf(text: &str) -> Result<[f32; 3], BadInput> {
+    let values: Vec<f32> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f32>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| BadInput(format!("--leaf '{text}': expected L or x,y,z in metres")))?;
+    match values[..] {
+        [l] => Ok([l; 3]),
+        [x, y, z] => Ok([x, y, z]),
+        _ => Err(BadInput(format!("--leaf '{text}': expected one or three values"))),
+    }
+}
+
+fn voxel(args: VoxelArgs) -> Result<()> {
+    let leaf = parse_leaf(&args.leaf)?;
+    let cloud = read_cloud(&args.input)?;
+    let out = voxel_grid(&cloud, leaf).with_context(|| format!("{}", args.input.display()))?;
+    write_cloud(&args.output, &out)?;
+    eprintln!(
+        "{}: {} points -> {}: {} voxels",
+        args.input.display(),
+        cloud.len(),
+        args.output.display(),
+        out.len()
+    );
+    Ok(())
+}
+
+fn info(args: CloudInfoArgs) -> Result<()> {
+    let cloud = read_cloud(&args.input)?;
+    let bounds = cloud.bounds();
+    if args.json {
+        let json = serde_json::json!({
+            "points": cloud.len(),
+            "colored": cloud.colors.is_some(),
+            "min": bounds.map(|b| b.0),
+            "max": bounds.map(|b| b.1),
+        });
+        println!("{}", serde_json::to_string_pretty(&json)?);
+    } else {
+        println!(
+            "{}: {} points{}",
+            args.input.display(),
+            cloud.len(),
+            if cloud.colors.is_some() { ", coloured" } else { "" }
+        );
+        if let Some((lo, hi)) = bounds {
+            println!("bounds: {lo:?} .. {hi:?}");
+        }
+    }
+    Ok(())
+}
