@@ -3,8 +3,12 @@
 //! files robotics tools read (PCD/PLY for PCL, Open3D and CloudCompare; OctoMap `.bt` for
 //! octovis and octomap_server; PGM + YAML for ROS map_server and nav2).
 
+pub mod backproject;
 pub mod cloud;
+pub mod dynamic;
 pub mod error;
+pub mod floor;
+pub mod grid;
 mod lzf;
 pub mod octree;
 pub mod pcd;

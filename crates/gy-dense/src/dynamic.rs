@@ -1,0 +1,74 @@
+//! Telling a dynamic object's pixels from the background inside its detection box, by depth:
+//! the object fills the box's near side, the background lies behind it. Used by the dense
+//! mapper (pixels) and by the SLAM front end's `box-depth` feature filter (keypoints).
+
+/// How far behind the object's near surface a reading must be to count as background (a person
+/// is 0.2-0.5 m deep).
+pub const OBJECT_DEPTH: f32 = 0.5;
+
+/// The object's depth in box `b` (`x0 y0 x1 y1`, pixels): the median of the nearest third of
+/// its valid readings (sampled every other pixel), or `None` with fewer than 10 of them.
+pub fn object_depth(b: &[f32; 4], depth: &[f32], width: usize, height: usize) -> Option<f32> {
+    let (x0, y0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
+    let (x1, y1) = (
+        (b[2].max(0.0) as usize).min(width),
+        (b[3].max(0.0) as usize).min(height),
+    );
+    let mut values: Vec<f32> = (y0..y1)
+        .step_by(2)
+        .flat_map(|y| (x0..x1).step_by(2).map(move |x| depth[y * width + x]))
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .collect();
+    if values.len() < 10 {
+        return None;
+    }
+    values.sort_by(f32::total_cmp);
+    let near = &values[..values.len().div_ceil(3)];
+    Some(near[near.len() / 2])
+}
+
+/// Per box, the depth beyond which a reading inside it is background (`None`: the whole box
+/// is the object, as when it has too few valid readings).
+pub fn background_limits(boxes: &[[f32; 4]], depth: &[f32], width: usize, height: usize) -> Vec<Option<f32>> {
+    boxes
+        .iter()
+        .map(|b| object_depth(b, depth, width, height).map(|d| d + OBJECT_DEPTH))
+        .collect()
+}
+
+/// Whether pixel (x, y) with depth `z` lies on a dynamic object: inside a box and not clearly
+/// behind its object (`limits` from [`background_limits`], or all `None` for whole boxes).
+pub fn on_object(x: f32, y: f32, z: f32, boxes: &[[f32; 4]], limits: &[Option<f32>]) -> bool {
+    boxes.iter().zip(limits).any(|(b, limit)| {
+        let inside = x >= b[0] && x < b[2] && y >= b[1] && y < b[3];
+        inside && !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_near_cluster_is_the_object() {
+        let (w, h) = (40, 40);
+        // Background wall at 4 m, a person at 1.5 m filling the left half of the box.
+        let mut depth = vec![4.0f32; w * h];
+        for y in 0..h {
+            for x in 10..20 {
+                depth[y * w + x] = 1.5;
+            }
+        }
+        let b = [[10.0, 0.0, 30.0, 40.0]];
+        let limits = background_limits(&b, &depth, w, h);
+        assert_eq!(limits, vec![Some(2.0)]);
+        assert!(on_object(12.0, 5.0, 1.5, &b, &limits));
+        assert!(!on_object(25.0, 5.0, 4.0, &b, &limits));
+        assert!(
+            on_object(25.0, 5.0, 0.0, &b, &limits),
+            "no depth inside a box: the object"
+        );
+        assert!(!on_object(35.0, 5.0, 1.5, &b, &limits), "outside the box");
+        assert!(on_object(25.0, 5.0, 4.0, &b, &[None]), "whole box");
+    }
+}
