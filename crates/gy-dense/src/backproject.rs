@@ -34,7 +34,7 @@ impl Default for BackProjection {
             stride: 4,
             min_depth: 0.1,
             max_depth: 4.0,
-            masking: Masking::BoxDepth,
+            masking: Masking::WholeBox,
             box_margin: 2.0,
         }
     }
@@ -123,6 +123,7 @@ mod tests {
         let options = BackProjection {
             stride: 1,
             box_margin: 0.0,
+            masking: Masking::BoxDepth,
             ..BackProjection::default()
         };
         let (cloud, dynamic) = back_project(&image, &camera, &options);

@@ -16,7 +16,7 @@ pub type Vec3 = Vector3<f64>;
 /// Points of the cloud the plane search looks at (a seeded sample of them).
 const SAMPLE: usize = 20_000;
 /// RANSAC hypotheses.
-const ITERATIONS: usize = 400;
+const ITERATIONS: usize = 1000;
 /// A point within this distance of a plane supports it (m).
 const INLIER: f64 = 0.03;
 /// A point this far below a plane counts against it: the floor has nothing under it (m).

@@ -5,19 +5,23 @@
 
 pub mod backproject;
 pub mod cloud;
+pub mod compare;
 pub mod dynamic;
 pub mod error;
 pub mod floor;
 pub mod grid;
 mod lzf;
+pub mod mapper;
 pub mod octree;
 pub mod pcd;
 pub mod ply;
+pub mod preview;
 pub mod sor;
 pub mod voxel;
 
 pub use cloud::PointCloud;
 pub use error::{DenseError, Result};
+pub use mapper::{DenseMap, DenseMapper, DenseOptions, DenseResult, DenseStats, FloorSource, KeyframeInput};
 pub use octree::{OcTree, OccupancyModel};
 pub use pcd::{read_pcd, write_pcd};
 pub use ply::{read_ply, write_ply};

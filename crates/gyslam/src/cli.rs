@@ -346,6 +346,34 @@ pub enum EvalCommand {
     Rpe(RpeArgs),
     /// Detection mAP@0.5 and mAP@0.5:0.95 as YOLOv5's val.py computes them.
     Map(MapArgs),
+    /// Dense-cloud accuracy: the share of points within a distance of a reference surface,
+    /// after the SE(3) alignment of the estimated trajectory to the ground truth.
+    Cloud(CloudEvalArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CloudEvalArgs {
+    /// The estimated cloud (PCD or PLY), e.g. OUT/map/cloud.pcd of `gyslam run`.
+    #[arg(long, value_name = "FILE")]
+    pub cloud: PathBuf,
+    /// The reference surface as a dense cloud (PCD or PLY), e.g. the simulator's
+    /// scene_static.pcd, in the ground truth's frame.
+    #[arg(long, value_name = "FILE")]
+    pub reference: PathBuf,
+    /// The trajectory the cloud was built with (TUM); with --gt, the cloud is moved by the
+    /// SE(3) alignment of this trajectory to the ground truth, as `eval ape -a` computes it.
+    #[arg(long, value_name = "FILE", requires = "gt")]
+    pub est: Option<PathBuf>,
+    /// Ground-truth trajectory (TUM).
+    #[arg(long, value_name = "FILE", requires = "est")]
+    pub gt: Option<PathBuf>,
+    /// A point within this distance of the reference is accurate (m).
+    #[arg(long, default_value_t = 0.05, value_name = "M")]
+    pub threshold: f64,
+    /// Print one JSON object (points, within, fraction_within, threshold, mean, median, p95,
+    /// max, aligned, ape_rmse).
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -468,7 +496,8 @@ pub struct RunArgs {
     /// the preset named by a freiburg1/2/3 folder name.
     #[arg(long, value_name = "FILE")]
     pub settings: Option<String>,
-    /// Output folder: trajectory.txt, keyframes.txt, stats.json.
+    /// Output folder: trajectory.txt, keyframes.txt, stats.json, and map/ (cloud.pcd, cloud.ply,
+    /// octree.bt, grid.pgm, grid.yaml, grid.png, cloud_top.png) unless --no-dense.
     #[arg(long, value_name = "OUT")]
     pub out: PathBuf,
     /// Dynamic-object boxes: `none` (plain ORB-SLAM3-style RGB-D SLAM) or `labels` (precomputed
@@ -496,6 +525,50 @@ pub struct RunArgs {
     /// those on the object, keeping the background behind it (`box-depth`).
     #[arg(long, value_enum, default_value = "box")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
+    #[command(flatten)]
+    pub dense: DenseArgs,
+}
+
+/// The dense mapping thread's settings (outputs in OUT/map/).
+#[derive(Debug, Clone, Args)]
+pub struct DenseArgs {
+    /// Back-project every N-th pixel of a keyframe in each direction.
+    #[arg(long, default_value_t = 4, value_name = "N")]
+    pub dense_stride: usize,
+    /// Depth readings beyond this are dropped (m); default: the settings' close/far threshold
+    /// (ThDepth x baseline), where depth is still reliable.
+    #[arg(long, value_name = "M")]
+    pub dense_max_depth: Option<f32>,
+    /// Pixels of dynamic boxes: drop the whole box (`box`, GY-SLAM's method) or only the
+    /// object, keeping background clearly behind it (`box-depth`; measured to leave ghosts
+    /// where boxes overlap or something stands in front of a person, see docs/BENCHMARKS.md).
+    #[arg(long, value_enum, default_value = "box")]
+    pub dense_masking: DenseMasking,
+    /// Voxel leaf of the cloud (m).
+    #[arg(long, default_value_t = 0.02, value_name = "M")]
+    pub dense_leaf: f32,
+    /// Octree resolution (m); also the grid's cell size.
+    #[arg(long, default_value_t = 0.05, value_name = "M")]
+    pub octree_res: f64,
+    /// Lowest obstacle height above the floor (m): the robot's clearance.
+    #[arg(long, default_value_t = 0.1, value_name = "M")]
+    pub grid_min_height: f64,
+    /// Highest obstacle height above the floor (m): the robot's working height plus 0.1 m.
+    #[arg(long, default_value_t = 1.1, value_name = "M")]
+    pub grid_max_height: f64,
+    /// Obstacles in the grid are grown by this radius (m).
+    #[arg(long, default_value_t = 0.15, value_name = "M")]
+    pub robot_radius: f64,
+    /// The camera's height above the floor (m), for a camera fixed on a robot; default: the
+    /// floor plane is fitted to the cloud.
+    #[arg(long, value_name = "M")]
+    pub camera_height: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DenseMasking {
+    Box,
+    BoxDepth,
 }
 
 #[derive(Debug, Args)]

@@ -117,9 +117,13 @@ fn sequential_runs_are_bit_reproducible() {
             "--sequential",
         ]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        trajectories.push(std::fs::read(out.join("trajectory.txt")).unwrap());
+        let files = ["trajectory.txt", "map/cloud.pcd", "map/octree.bt", "map/grid.pgm"];
+        trajectories.push(files.map(|f| std::fs::read(out.join(f)).unwrap()));
     }
-    assert_eq!(trajectories[0], trajectories[1]);
+    assert!(
+        trajectories[0] == trajectories[1],
+        "trajectory or dense map differ between runs"
+    );
 }
 
 #[test]

@@ -39,12 +39,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         settings: None,
         out: run_dir.clone(),
         detector: "none".into(),
-        no_dense: true,
+        no_dense: false,
         sequential: false,
         viewer: false,
         max_frames: None,
         no_local_ba: false,
         dynamic_filter: super::run_detections::DynamicFilter::Box,
+        dense: Default::default(),
     })?;
     println!("{}\n", serde_json::to_string(&stats)?);
 

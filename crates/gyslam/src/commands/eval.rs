@@ -14,6 +14,7 @@ pub fn run(command: EvalCommand) -> Result<()> {
         EvalCommand::Ape(args) => ape(args),
         EvalCommand::Rpe(args) => rpe(args),
         EvalCommand::Map(args) => super::eval_map::run(args),
+        EvalCommand::Cloud(args) => super::eval_cloud::run(args),
     }
 }
 

@@ -4,9 +4,11 @@ pub mod demo;
 pub mod detect;
 pub mod detect_run;
 pub mod eval;
+pub mod eval_cloud;
 pub mod eval_map;
 pub mod orb;
 pub mod run;
+pub mod run_dense;
 pub mod run_detections;
 pub mod sim;
 

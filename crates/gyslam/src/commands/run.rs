@@ -13,9 +13,11 @@ use gy_slam::{DepthView, Frame, FramePoses, LocalMappingOptions, Rig, TrackState
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
+use super::run_dense;
 use super::run_detections::{box_mask, drop_object_features, BoxSource, DynamicFilter};
 use crate::cli::RunArgs;
 use crate::exit::BadInput;
+use gy_dense::{DenseMapper, KeyframeInput};
 
 /// Frames decoded and extracted ahead of the tracker.
 const PREFETCH: usize = 4;
@@ -65,8 +67,9 @@ pub fn settings_for(sequence: &Path, given: Option<&str>) -> Result<Settings> {
     .into())
 }
 
-/// A frame ready for tracking: features, depth in metres, depth image size.
-type Decoded = (Features, Vec<f32>, (usize, usize));
+/// A frame ready for tracking: features, depth in metres, depth image size, and the colour
+/// image (RGB8, row-major) when the dense mapper may need it.
+type Decoded = (Features, Vec<f32>, (usize, usize), Option<Vec<u8>>);
 
 /// One decoded frame with its features, or why it was skipped.
 struct Prepared {
@@ -86,6 +89,7 @@ fn prepare(
     extractor: &OrbExtractor,
     source: &BoxSource,
     filter: DynamicFilter,
+    keep_rgb: bool,
     index: usize,
 ) -> Prepared {
     let start = Instant::now();
@@ -114,6 +118,7 @@ fn prepare(
     } else {
         None
     };
+    let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
     let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
     let load_ms = ms(start);
     let orb_start = Instant::now();
@@ -127,7 +132,7 @@ fn prepare(
                 DynamicFilter::Box => features,
                 DynamicFilter::BoxDepth => drop_object_features(features, &boxes, &depth, size),
             };
-            (features, depth, size)
+            (features, depth, size, rgb)
         });
     Prepared {
         index,
@@ -199,6 +204,8 @@ pub struct Stats {
     /// Frames the detector gave no boxes for (tracked without them).
     detection_failures: usize,
     frames_with_boxes: usize,
+    /// The dense mapping thread (absent with --no-dense).
+    dense: Option<gy_dense::DenseStats>,
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -248,6 +255,9 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         bundle_adjust: !args.no_local_ba,
         ..LocalMappingOptions::default()
     };
+    let dense_options = run_dense::dense_options(&args.dense, rig.th_depth)?;
+    let mut dense = (!args.no_dense).then(|| DenseMapper::new(rig.camera, dense_options, !args.sequential));
+    let keep_rgb = dense.is_some();
     let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps), options, !args.sequential);
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
@@ -278,7 +288,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 bar.suspend(|| eprintln!("warning: frame {} skipped: {e}", p.index));
                 skipped += 1;
             }
-            Ok((features, depth, (w, h))) => {
+            Ok((features, depth, (w, h), rgb)) => {
                 if implausible(&depth) {
                     if implausible_depth == 0 {
                         bar.suspend(|| {
@@ -297,9 +307,23 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                     metres: &depth,
                 };
                 let mut frame = Frame::new(p.index as u64, p.timestamp, features, view, &tracker.rig);
-                frame.boxes = p.boxes;
+                frame.boxes = p.boxes.clone();
                 let outcome = tracker.track(frame);
                 track_ms.push(ms(start));
+                if let (Some(mapper), Some(id), Some(pose), Some(rgb)) =
+                    (dense.as_mut(), outcome.new_keyframe, outcome.pose, rgb)
+                {
+                    mapper.submit(KeyframeInput {
+                        map: outcome.map_index,
+                        id: id.0,
+                        camera_to_world: pose.inverse(),
+                        width: w,
+                        height: h,
+                        rgb,
+                        depth,
+                        boxes: p.boxes,
+                    });
+                }
                 poses.push(p.timestamp, &outcome, &tracker.map());
                 if outcome.pose.is_some() {
                     tracked += 1;
@@ -319,7 +343,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     if args.sequential {
         for index in 0..count {
             let since = Instant::now();
-            let p = prepare(&sequence, &extractor, &source, args.dynamic_filter, index);
+            let p = prepare(&sequence, &extractor, &source, args.dynamic_filter, keep_rgb, index);
             consume(p, since, &mut tracker, &mut poses);
         }
     } else {
@@ -328,7 +352,10 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             let (sequence, extractor, source, filter) = (&sequence, &extractor, &source, args.dynamic_filter);
             scope.spawn(move || {
                 for index in 0..count {
-                    if tx.send(prepare(sequence, extractor, source, filter, index)).is_err() {
+                    if tx
+                        .send(prepare(sequence, extractor, source, filter, keep_rgb, index))
+                        .is_err()
+                    {
                         break; // the tracker stopped
                     }
                 }
@@ -344,6 +371,15 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     // Local mapping finishes its queue before the outputs are written.
     let mapping = tracker.finish();
     write_outputs(&args.out, &tracker, &poses)?;
+    let dense_stats = match dense {
+        Some(mapper) => {
+            let active = tracker.maps.saturating_sub(1);
+            let result = mapper.finish(&run_dense::final_keyframe_poses(&tracker), active);
+            run_dense::write_map(&args.out, &result, &dense_options)?;
+            Some(result.stats)
+        }
+        None => None,
+    };
     let map = tracker.map();
     let stats = Stats {
         frames: count,
@@ -379,6 +415,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         },
         detection_failures,
         frames_with_boxes,
+        dense: dense_stats,
     };
     let path = args.out.join("stats.json");
     std::fs::write(&path, serde_json::to_string_pretty(&stats)? + "\n")

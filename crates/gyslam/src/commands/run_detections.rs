@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use gy_dense::dynamic::{background_limits, on_object};
 use gy_detect::yolo_files::parse_detections;
 use gy_io::TumSequence;
 use gy_orb::FeatureMask;
@@ -97,28 +98,6 @@ impl DynamicFilter {
     }
 }
 
-/// How far behind the object's near surface a feature must be to count as background (a person
-/// is 0.2-0.5 m deep).
-const OBJECT_DEPTH: f32 = 0.5;
-
-/// The object's depth in a box: the median of the nearest third of its valid readings (the
-/// object fills the box's near side; background lies behind it).
-fn object_depth(b: &[f32; 4], depth: &[f32], width: usize, height: usize) -> Option<f32> {
-    let (x0, y0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
-    let (x1, y1) = ((b[2] as usize).min(width), (b[3] as usize).min(height));
-    let mut values: Vec<f32> = (y0..y1)
-        .step_by(2)
-        .flat_map(|y| (x0..x1).step_by(2).map(move |x| depth[y * width + x]))
-        .filter(|d| d.is_finite() && *d > 0.0)
-        .collect();
-    if values.len() < 10 {
-        return None;
-    }
-    values.sort_by(f32::total_cmp);
-    let near = &values[..values.len().div_ceil(3)];
-    Some(near[near.len() / 2])
-}
-
 /// `BoxDepth`: drop the keypoints on the objects of `boxes` (inside a box and not clearly behind
 /// its object, or without depth). Returns the features kept.
 pub fn drop_object_features(
@@ -130,10 +109,7 @@ pub fn drop_object_features(
     if boxes.is_empty() {
         return features;
     }
-    let limits: Vec<Option<f32>> = boxes
-        .iter()
-        .map(|b| object_depth(b, depth, width, height).map(|d| d + OBJECT_DEPTH))
-        .collect();
+    let limits = background_limits(boxes, depth, width, height);
     let gy_orb::Features { keypoints, descriptors } = features;
     let mut kept = gy_orb::Features::default();
     for (k, d) in keypoints.into_iter().zip(descriptors) {
@@ -143,10 +119,7 @@ pub fn drop_object_features(
         } else {
             0.0
         };
-        let on_object = boxes.iter().zip(&limits).any(|(b, limit)| {
-            let inside = k.x >= b[0] && k.x < b[2] && k.y >= b[1] && k.y < b[3];
-            inside && !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l))
-        });
+        let on_object = on_object(k.x, k.y, z, boxes, &limits);
         if !on_object {
             kept.keypoints.push(k);
             kept.descriptors.push(d);
