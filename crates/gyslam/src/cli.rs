@@ -67,6 +67,9 @@ pub struct SorArgs {
     pub mean_k: usize,
     #[arg(long, default_value_t = 1.0)]
     pub std_mul: f64,
+    /// Print {"points_in","points_out","ms"} (ms: the filter alone, without file I/O).
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -78,6 +81,9 @@ pub struct VoxelArgs {
     /// Voxel side in metres: one value, or x,y,z.
     #[arg(long, default_value = "0.01")]
     pub leaf: String,
+    /// Print {"points_in","points_out","ms"} (ms: the filter alone, without file I/O).
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -266,6 +272,10 @@ pub enum OrbCommand {
 pub enum BenchCommand {
     /// Time ORB extraction over every image of a folder.
     Orb(BenchOrbArgs),
+    /// Time the dense mapping thread per keyframe (back-projection, SOR, voxel grid, octree
+    /// insertion) on a sequence with ground truth; optionally write the clouds and scans for
+    /// PCL's and OctoMap's tools.
+    Dense(BenchDenseArgs),
     /// Time one forward pass of a detector (random weights) on a WxH input.
     Detect {
         #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
@@ -284,6 +294,36 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Debug, Args)]
+pub struct BenchDenseArgs {
+    /// Sequence folder (TUM layout) with groundtruth.txt.
+    #[arg(long, value_name = "DIR")]
+    pub sequence: PathBuf,
+    /// Settings file or preset (default as `gyslam run`).
+    #[arg(long, value_name = "FILE")]
+    pub settings: Option<String>,
+    /// Every N-th frame is a keyframe.
+    #[arg(long, default_value_t = 15, value_name = "N")]
+    pub every: usize,
+    #[arg(long, default_value_t = 20, value_name = "K")]
+    pub max_keyframes: usize,
+    /// Voxel leaf of the local clouds (m).
+    #[arg(long, default_value_t = 0.02, value_name = "M")]
+    pub leaf: f32,
+    #[arg(long, default_value_t = 0.05, value_name = "M")]
+    pub octree_res: f64,
+    /// Timed octree builds (all scans into a fresh tree).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// Write raw_KKK.pcd (each keyframe's back-projection, camera frame) and scans.txt (the
+    /// octree scans, world frame, OctoMap reference format) here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Extractor settings shared by `orb extract` and `bench orb`.

@@ -89,12 +89,15 @@ impl OcTree {
                 self.compute_ray_keys(origin, end, &mut free);
             }
         }
-        free.sort_unstable();
-        free.dedup();
-        occupied.sort_unstable();
-        occupied.dedup();
-        free.retain(|k| occupied.binary_search(k).is_err());
-        (free, occupied)
+        // Sorted as packed integers: the same (lexicographic) order as the key arrays, and
+        // several times faster to sort; the sort dominated a scan's cost.
+        let (free, occupied) = (sorted_unique(&free), sorted_unique(&occupied));
+        let free = free
+            .into_iter()
+            .filter(|k| occupied.binary_search(k).is_err())
+            .map(unpack)
+            .collect();
+        (free, occupied.into_iter().map(unpack).collect())
     }
 
     /// Insert one scan (OctoMap's insertPointCloud without lazy evaluation): every free cell
@@ -109,6 +112,21 @@ impl OcTree {
             self.update(k, true);
         }
     }
+}
+
+fn pack(k: &Key) -> u64 {
+    ((k[0] as u64) << 32) | ((k[1] as u64) << 16) | k[2] as u64
+}
+
+fn unpack(v: u64) -> Key {
+    [(v >> 32) as u16, (v >> 16) as u16, v as u16]
+}
+
+fn sorted_unique(keys: &[Key]) -> Vec<u64> {
+    let mut packed: Vec<u64> = keys.iter().map(pack).collect();
+    packed.sort_unstable();
+    packed.dedup();
+    packed
 }
 
 #[cfg(test)]

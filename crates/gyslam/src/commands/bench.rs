@@ -12,6 +12,7 @@ use std::time::Instant;
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Orb(args) => orb(args),
+        BenchCommand::Dense(args) => super::bench_dense::run(args),
         BenchCommand::Detect {
             model,
             nc,

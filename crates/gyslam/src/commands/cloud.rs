@@ -1,5 +1,7 @@
 //! `gyslam cloud sor|voxel|info`: gy-dense's PCL-semantics filters on cloud files.
 
+use std::time::Instant;
+
 use anyhow::{Context, Result};
 use gy_dense::{read_cloud, statistical_outlier_removal, voxel_grid, write_cloud};
 
@@ -16,18 +18,20 @@ pub fn run(command: CloudCommand) -> Result<()> {
 
 fn sor(args: SorArgs) -> Result<()> {
     let cloud = read_cloud(&args.input)?;
+    let start = Instant::now();
     let out = statistical_outlier_removal(&cloud, args.mean_k, args.std_mul)
         .with_context(|| format!("{}", args.input.display()))?;
+    let ms = start.elapsed().as_secs_f64() * 1e3;
     write_cloud(&args.output, &out)?;
     eprintln!(
-        "{}: {} points -> {}: {} points ({} removed)",
+        "{}: {} points -> {}: {} points ({} removed) in {ms:.1} ms",
         args.input.display(),
         cloud.len(),
         args.output.display(),
         out.len(),
         cloud.len() - out.len()
     );
-    Ok(())
+    report(args.json, cloud.len(), out.len(), ms)
 }
 
 /// `L` or `x,y,z`, in metres.
@@ -47,15 +51,25 @@ pub fn parse_leaf(text: &str) -> Result<[f32; 3], BadInput> {
 fn voxel(args: VoxelArgs) -> Result<()> {
     let leaf = parse_leaf(&args.leaf)?;
     let cloud = read_cloud(&args.input)?;
+    let start = Instant::now();
     let out = voxel_grid(&cloud, leaf).with_context(|| format!("{}", args.input.display()))?;
+    let ms = start.elapsed().as_secs_f64() * 1e3;
     write_cloud(&args.output, &out)?;
     eprintln!(
-        "{}: {} points -> {}: {} voxels",
+        "{}: {} points -> {}: {} voxels in {ms:.1} ms",
         args.input.display(),
         cloud.len(),
         args.output.display(),
         out.len()
     );
+    report(args.json, cloud.len(), out.len(), ms)
+}
+
+fn report(json: bool, points_in: usize, points_out: usize, ms: f64) -> Result<()> {
+    if json {
+        let v = serde_json::json!({"points_in": points_in, "points_out": points_out, "ms": ms});
+        println!("{}", serde_json::to_string(&v)?);
+    }
     Ok(())
 }
 

@@ -1,4 +1,5 @@
 pub mod bench;
+pub mod bench_dense;
 pub mod cloud;
 pub mod demo;
 pub mod detect;
