@@ -597,6 +597,20 @@ mod tests {
     }
 
     #[test]
+    fn a_busy_thread_drops_keyframes_and_counts_them() {
+        let options = DenseOptions { queue: 1, ..options() };
+        let frames: Vec<KeyframeInput> = (0..40).map(|i| keyframe(i, Se3::identity(), Vec::new())).collect();
+        let mut mapper = DenseMapper::new(camera(), options, true);
+        // Submitting takes microseconds, mapping a keyframe milliseconds: the queue overflows.
+        let accepted = frames.into_iter().map(|kf| mapper.submit(kf)).filter(|&a| a).count();
+        let s = mapper.finish(&HashMap::new(), 0).stats;
+        assert_eq!(s.keyframes_received, 40);
+        assert_eq!(s.keyframes_mapped, accepted);
+        assert_eq!(s.keyframes_mapped + s.keyframes_dropped, 40);
+        assert!(s.keyframes_dropped > 0, "{s:?}");
+    }
+
+    #[test]
     fn dynamic_boxes_and_other_maps_stay_out() {
         let mut map = DenseMap::new(camera(), options());
         map.add_keyframe(keyframe(0, Se3::identity(), vec![[0.0, 0.0, 80.0, 60.0]]));

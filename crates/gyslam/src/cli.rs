@@ -401,7 +401,8 @@ pub struct CloudEvalArgs {
     #[arg(long, value_name = "FILE")]
     pub reference: PathBuf,
     /// The trajectory the cloud was built with (TUM); with --gt, the cloud is moved by the
-    /// SE(3) alignment of this trajectory to the ground truth, as `eval ape -a` computes it.
+    /// SE(3) alignment of this trajectory to the ground truth (Umeyama over the camera centres
+    /// and their axes' tips 1 m out, so rotation-only and static cameras align too).
     #[arg(long, value_name = "FILE", requires = "gt")]
     pub est: Option<PathBuf>,
     /// Ground-truth trajectory (TUM).

@@ -1,6 +1,6 @@
 //! `gyslam demo`: the main job on an embedded default. It simulates a short RGB-D sequence of
 //! the office-like room (hand-held xyz motion, no people: the detector thread is still to
-//! come), runs the SLAM pipeline on it exactly as `gyslam run` does, and evaluates the
+//! come), runs the SLAM pipeline with dense mapping on it exactly as `gyslam run` does, and evaluates the
 //! trajectory against the simulator's exact ground truth (APE after SE(3) alignment, RPE per
 //! frame), with plots.
 
@@ -77,7 +77,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     plot_result(&ape, &ape_png, &PlotOptions::default()).context("writing the APE plot")?;
     plot_result(&rpe, &rpe_png, &PlotOptions::default()).context("writing the RPE plot")?;
     println!(
-        "outputs: {} (sequence), {} (trajectory.txt, keyframes.txt, stats.json), {}, {}",
+        "outputs: {} (sequence), {} (trajectory.txt, keyframes.txt, stats.json; maps in map/: cloud.pcd, cloud.ply, octree.bt, grid.pgm/.yaml, grid.png, cloud_top.png), {}, {}",
         sequence.display(),
         run_dir.display(),
         ape_png.display(),
