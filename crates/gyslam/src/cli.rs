@@ -276,6 +276,9 @@ pub enum BenchCommand {
     /// insertion) on a sequence with ground truth; optionally write the clouds and scans for
     /// PCL's and OctoMap's tools.
     Dense(BenchDenseArgs),
+    /// The paper's comparison tables (7, 8, 9, 12) on a suite of sequences: every sequence run
+    /// N times in each mode (none, box, box-depth), ATE and RPE as evo computes them.
+    Slam(BenchSlamArgs),
     /// Time one forward pass of a detector (random weights) on a WxH input.
     Detect {
         #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
@@ -294,6 +297,36 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Debug, Args)]
+pub struct BenchSlamArgs {
+    /// A folder of sequences (as `gyslam sim suite` writes), or one sequence folder; each
+    /// needs groundtruth.txt.
+    #[arg(long, value_name = "DIR")]
+    pub suite: PathBuf,
+    /// Runs per sequence and mode (the paper: 10).
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub runs: usize,
+    /// Comma-separated: none (plain RGB-D SLAM), box (GY-SLAM's filter), box-depth.
+    #[arg(long, default_value = "none,box,box-depth")]
+    pub modes: String,
+    /// Report folder: report.md, table7_ate.csv, table8_rpe_trans.csv, table9_rpe_rot.csv,
+    /// table12_timing.csv, runs.csv, plots/, runs/.
+    #[arg(long, value_name = "REPORT_DIR")]
+    pub out: PathBuf,
+    /// Where the box modes get their boxes (as `gyslam run --detector`).
+    #[arg(long, default_value = "labels")]
+    pub detector: String,
+    /// Only these sequences (comma-separated folder names).
+    #[arg(long)]
+    pub sequences: Option<String>,
+    /// Stop each run after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+    /// Run each sequence in one thread (bit-reproducible; the runs of a cell are then equal).
+    #[arg(long)]
+    pub sequential: bool,
 }
 
 #[derive(Debug, Args)]

@@ -165,4 +165,31 @@ fn bad_clouds_are_reported_with_exit_code_2() {
     assert_eq!(out.status.code(), Some(2));
     let out = gyslam(&["cloud", "info", dir.path().join("x.xyz").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
+
+    // NaN points (as organised PCL clouds carry) are dropped; a cloud of nothing else is bad input.
+    let mut cloud = room_cloud();
+    let finite = cloud.len();
+    cloud.push([f32::NAN, 0.0, 0.0], [0, 0, 0]);
+    cloud.push([1.0, f32::INFINITY, 0.0], [0, 0, 0]);
+    let with_nan = dir.path().join("nan.pcd");
+    write_pcd(&with_nan, &cloud).unwrap();
+    for tool in ["sor", "voxel"] {
+        let out = gyslam(&["cloud", tool, with_nan.to_str().unwrap(), out_path.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let kept = read_pcd(&out_path).unwrap();
+        assert!(kept.points.iter().all(|p| p.iter().all(|v| v.is_finite())));
+        assert!(kept.len() < finite);
+    }
+    let only_nan = dir.path().join("only_nan.pcd");
+    write_pcd(&only_nan, &PointCloud::from_points(vec![[f32::NAN; 3]; 10])).unwrap();
+    for tool in ["sor", "voxel"] {
+        let out = gyslam(&["cloud", tool, only_nan.to_str().unwrap(), out_path.to_str().unwrap()]);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{tool}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(String::from_utf8_lossy(&out.stderr).contains("only_nan.pcd"));
+    }
 }

@@ -13,6 +13,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Orb(args) => orb(args),
         BenchCommand::Dense(args) => super::bench_dense::run(args),
+        BenchCommand::Slam(args) => super::bench_slam::run(args),
         BenchCommand::Detect {
             model,
             nc,

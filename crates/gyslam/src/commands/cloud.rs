@@ -51,6 +51,9 @@ pub fn parse_leaf(text: &str) -> Result<[f32; 3], BadInput> {
 fn voxel(args: VoxelArgs) -> Result<()> {
     let leaf = parse_leaf(&args.leaf)?;
     let cloud = read_cloud(&args.input)?;
+    if cloud.bounds().is_none() {
+        return Err(BadInput(format!("{}: the cloud has no finite points", args.input.display())).into());
+    }
     let start = Instant::now();
     let out = voxel_grid(&cloud, leaf).with_context(|| format!("{}", args.input.display()))?;
     let ms = start.elapsed().as_secs_f64() * 1e3;

@@ -1,5 +1,6 @@
 pub mod bench;
 pub mod bench_dense;
+pub mod bench_slam;
 pub mod cloud;
 pub mod demo;
 pub mod detect;

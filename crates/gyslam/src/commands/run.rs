@@ -81,6 +81,8 @@ struct Prepared {
     /// Why the frame has no boxes although a detector is on (it is tracked without them).
     detection_error: Option<String>,
     load_ms: f64,
+    /// Getting the boxes (reading labels, or running the detector).
+    detect_ms: f64,
     orb_ms: f64,
 }
 
@@ -104,24 +106,27 @@ fn prepare(
                 boxes: Vec::new(),
                 detection_error: None,
                 load_ms: ms(start),
+                detect_ms: 0.0,
                 orb_ms: 0.0,
             }
         }
     };
     let size = frame.rgb.dimensions();
+    let load_ms = ms(start);
+    let detect_start = Instant::now();
     let (boxes, detection_error) = match source.boxes(sequence, index, size) {
         Ok(b) => (b, None),
         Err(e) => (Vec::new(), Some(e)),
     };
+    let detect_ms = ms(detect_start);
     let mask = if filter == DynamicFilter::Box {
         box_mask(&boxes, size)
     } else {
         None
     };
     let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
-    let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
-    let load_ms = ms(start);
     let orb_start = Instant::now();
+    let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
     let result = gray
         .map_err(|e| e.to_string())
         .and_then(|g| extractor.extract(&g, mask.as_ref(), 1).map_err(|e| e.to_string()))
@@ -141,6 +146,7 @@ fn prepare(
         boxes,
         detection_error,
         load_ms,
+        detect_ms,
         orb_ms: ms(orb_start),
     }
 }
@@ -162,12 +168,16 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-#[derive(Serialize)]
-struct MsPerFrame {
-    load: f64,
-    orb: f64,
-    track: f64,
-    total: f64,
+/// Medians per frame (ms). `load`: decoding; `detect`: the boxes; `orb`: grey conversion,
+/// mask and extraction; `track`: the tracker; `total`: the tracking thread's whole time per
+/// frame, waits for the producer included.
+#[derive(Debug, Clone, Serialize)]
+pub struct MsPerFrame {
+    pub load: f64,
+    pub detect: f64,
+    pub orb: f64,
+    pub track: f64,
+    pub total: f64,
 }
 
 #[derive(Serialize)]
@@ -184,17 +194,17 @@ struct LocalMappingStats {
 
 #[derive(Serialize)]
 pub struct Stats {
-    frames: usize,
-    tracked: usize,
-    lost: usize,
+    pub frames: usize,
+    pub tracked: usize,
+    pub lost: usize,
     skipped: usize,
     /// Frames whose median depth was implausible (a wrong DepthMapFactor, most likely).
     implausible_depth: usize,
-    maps: usize,
+    pub maps: usize,
     keyframes: usize,
     map_points: usize,
     local_mapping: LocalMappingStats,
-    ms_per_frame: MsPerFrame,
+    pub ms_per_frame: MsPerFrame,
     wall_s: f64,
     sequential: bool,
     detector: String,
@@ -268,13 +278,15 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    let (mut load_ms, mut orb_ms, mut track_ms, mut total_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut load_ms, mut detect_ms, mut orb_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut track_ms, mut total_ms) = (Vec::new(), Vec::new());
     let (mut tracked, mut lost, mut skipped) = (0, 0, 0);
     let (mut detection_failures, mut frames_with_boxes) = (0, 0);
     let mut implausible_depth = 0;
     let depth_factor = settings.depth_map_factor;
     let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
         load_ms.push(p.load_ms);
+        detect_ms.push(p.detect_ms);
         orb_ms.push(p.orb_ms);
         if let Some(e) = &p.detection_error {
             if detection_failures < 5 {
@@ -401,6 +413,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         },
         ms_per_frame: MsPerFrame {
             load: median(&mut load_ms),
+            detect: median(&mut detect_ms),
             orb: median(&mut orb_ms),
             track: median(&mut track_ms),
             total: median(&mut total_ms),

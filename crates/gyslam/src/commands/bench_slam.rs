@@ -1,0 +1,458 @@
+//! `gyslam bench slam`: the paper's comparison tables on a suite of sequences. Every sequence
+//! is run N times in every mode (`none`: plain RGB-D SLAM; `box`: GY-SLAM's filter; `box-depth`:
+//! the depth-separated filter) and evaluated as evo would (ATE: APE with SE(3) alignment; RPE:
+//! consecutive frames, no alignment, translation and rotation). Writes REPORT_DIR/report.md
+//! (Tables 7, 8, 9 and 12 in the paper's layout), one CSV per table, runs.csv with every run,
+//! and an ATE plot per sequence and mode.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use gy_eval::plot::{plot_result, PlotOptions};
+use gy_eval::{Alignment, ApeOptions, EvalResult, PoseRelation, RpeOptions};
+use gy_io::{StampOrder, Trajectory};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::run::{run_sequence, MsPerFrame};
+use super::run_detections::DynamicFilter;
+use crate::cli::{BenchSlamArgs, RunArgs};
+use crate::exit::BadInput;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    None,
+    Box,
+    BoxDepth,
+}
+
+impl Mode {
+    fn parse(s: &str) -> Result<Mode, BadInput> {
+        match s.trim() {
+            "none" => Ok(Mode::None),
+            "box" => Ok(Mode::Box),
+            "box-depth" => Ok(Mode::BoxDepth),
+            other => Err(BadInput(format!(
+                "--modes: unknown mode `{other}` (none, box, box-depth)"
+            ))),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Mode::None => "none",
+            Mode::Box => "box",
+            Mode::BoxDepth => "box-depth",
+        }
+    }
+}
+
+/// One run's figures (metres, degrees, ms).
+#[derive(Debug, Clone)]
+struct RunResult {
+    ate_rmse: f64,
+    ate_mean: f64,
+    /// How the ATE was aligned: SE(3), or the first poses where SE(3) is degenerate (rpy).
+    ate_alignment: &'static str,
+    rpe_t_rmse: f64,
+    rpe_t_mean: f64,
+    rpe_r_rmse: f64,
+    rpe_r_mean: f64,
+    tracked: usize,
+    frames: usize,
+    maps: usize,
+    ms: MsPerFrame,
+}
+
+struct Cell {
+    sequence: String,
+    mode: Mode,
+    runs: Vec<RunResult>,
+}
+
+pub fn run(args: BenchSlamArgs) -> Result<()> {
+    if args.runs == 0 {
+        return Err(BadInput("--runs must be at least 1".into()).into());
+    }
+    let modes: Vec<Mode> = args.modes.split(',').map(Mode::parse).collect::<Result<_, _>>()?;
+    if modes.is_empty() {
+        return Err(BadInput("--modes is empty".into()).into());
+    }
+    let sequences = suite_sequences(&args.suite, args.sequences.as_deref())?;
+    std::fs::create_dir_all(args.out.join("plots")).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let total = sequences.len() * modes.len() * args.runs;
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let mut cells = Vec::new();
+    for seq in &sequences {
+        let name = seq.file_name().and_then(|n| n.to_str()).unwrap_or("?").to_string();
+        let (reference, _) = Trajectory::read_tum_with(seq.join("groundtruth.txt"), StampOrder::AllowRepeats)
+            .with_context(|| format!("{}: the ground truth", seq.display()))?;
+        for &mode in &modes {
+            let mut runs = Vec::new();
+            for r in 0..args.runs {
+                bar.set_message(format!("{name} {}", mode.name()));
+                let out = args.out.join("runs").join(&name).join(mode.name()).join(r.to_string());
+                let run_args = RunArgs {
+                    sequence: seq.clone(),
+                    settings: None,
+                    out: out.clone(),
+                    detector: if mode == Mode::None {
+                        "none".into()
+                    } else {
+                        args.detector.clone()
+                    },
+                    no_dense: true,
+                    sequential: args.sequential,
+                    viewer: false,
+                    max_frames: args.max_frames,
+                    no_local_ba: false,
+                    dynamic_filter: if mode == Mode::BoxDepth {
+                        DynamicFilter::BoxDepth
+                    } else {
+                        DynamicFilter::Box
+                    },
+                    dense: Default::default(),
+                };
+                let stats = bar
+                    .suspend(|| run_sequence(&run_args))
+                    .with_context(|| format!("{name}, {}", mode.name()))?;
+                let estimate = Trajectory::read_tum(out.join("trajectory.txt"))?;
+                let (ate, alignment) = ate(&reference, &estimate).with_context(|| format!("{name}: ATE"))?;
+                if r == 0 {
+                    let png = args.out.join("plots").join(format!("{name}_{}_ate.png", mode.name()));
+                    plot_result(&ate, &png, &PlotOptions::default())
+                        .with_context(|| format!("writing {}", png.display()))?;
+                }
+                let rpe = |relation| {
+                    gy_eval::rpe(
+                        &reference,
+                        &estimate,
+                        &RpeOptions {
+                            relation,
+                            ..RpeOptions::default()
+                        },
+                    )
+                };
+                let rpe_t = rpe(PoseRelation::TranslationPart).with_context(|| format!("{name}: RPE"))?;
+                let rpe_r = rpe(PoseRelation::RotationAngleDeg).with_context(|| format!("{name}: RPE"))?;
+                runs.push(RunResult {
+                    ate_rmse: ate.stats.rmse,
+                    ate_mean: ate.stats.mean,
+                    ate_alignment: alignment,
+                    rpe_t_rmse: rpe_t.stats.rmse,
+                    rpe_t_mean: rpe_t.stats.mean,
+                    rpe_r_rmse: rpe_r.stats.rmse,
+                    rpe_r_mean: rpe_r.stats.mean,
+                    tracked: stats.tracked,
+                    frames: stats.frames,
+                    maps: stats.maps,
+                    ms: stats.ms_per_frame.clone(),
+                });
+                bar.inc(1);
+            }
+            cells.push(Cell {
+                sequence: name.clone(),
+                mode,
+                runs,
+            });
+        }
+    }
+    bar.finish_and_clear();
+    let report = write_report(&args, &modes, &cells)?;
+    println!("{report}");
+    eprintln!("report: {}", args.out.join("report.md").display());
+    Ok(())
+}
+
+/// The sequence folders of a suite (those with rgb.txt and groundtruth.txt), by name, or the
+/// folder itself when it is one sequence.
+fn suite_sequences(suite: &Path, only: Option<&str>) -> Result<Vec<PathBuf>> {
+    let is_sequence = |p: &Path| p.join("rgb.txt").is_file() && p.join("groundtruth.txt").is_file();
+    if is_sequence(suite) {
+        return Ok(vec![suite.to_path_buf()]);
+    }
+    let entries = std::fs::read_dir(suite).map_err(|e| BadInput(format!("{}: {e}", suite.display())))?;
+    let mut found: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| is_sequence(p))
+        .collect();
+    found.sort();
+    if let Some(only) = only {
+        let wanted: Vec<&str> = only.split(',').map(str::trim).collect();
+        for w in &wanted {
+            if !found.iter().any(|p| p.file_name().and_then(|n| n.to_str()) == Some(w)) {
+                return Err(BadInput(format!("--sequences: no sequence `{w}` in {}", suite.display())).into());
+            }
+        }
+        found.retain(|p| wanted.contains(&p.file_name().and_then(|n| n.to_str()).unwrap_or("")));
+    }
+    if found.is_empty() {
+        return Err(BadInput(format!(
+            "{}: no sequence folders (with rgb.txt and groundtruth.txt) in it",
+            suite.display()
+        ))
+        .into());
+    }
+    Ok(found)
+}
+
+/// APE with SE(3) alignment, or with the first poses aligned where SE(3) is degenerate (a
+/// camera that only rotates), as the project's docs report rpy sequences.
+fn ate(reference: &Trajectory, estimate: &Trajectory) -> Result<(EvalResult, &'static str)> {
+    let with = |alignment| {
+        gy_eval::ape(
+            reference,
+            estimate,
+            &ApeOptions {
+                alignment,
+                ..ApeOptions::default()
+            },
+        )
+    };
+    match with(Alignment::Se3) {
+        Ok(r) => Ok((r, "se3")),
+        Err(gy_eval::EvalError::Alignment(_)) => Ok((with(Alignment::Origin)?, "origin")),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn med(cell: &Cell, f: impl Fn(&RunResult) -> f64) -> f64 {
+    median(cell.runs.iter().map(f).collect())
+}
+
+/// Improvement of `value` over the baseline, in percent (positive: better).
+fn improvement(baseline: f64, value: f64) -> f64 {
+    100.0 * (baseline - value) / baseline
+}
+
+/// A table: its title, the RMSE and mean of a run, its CSV file.
+type Metric = (&'static str, fn(&RunResult) -> f64, fn(&RunResult) -> f64, &'static str);
+
+fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<String> {
+    let sequences: Vec<&str> = {
+        let mut v: Vec<&str> = cells.iter().map(|c| c.sequence.as_str()).collect();
+        v.dedup();
+        v
+    };
+    let cell = |s: &str, m: Mode| cells.iter().find(|c| c.sequence == s && c.mode == m);
+    let mut md = String::new();
+    writeln!(
+        md,
+        "# SLAM benchmark\n\n`gyslam bench slam --suite {} --runs {} --modes {}{}` (box modes: `--detector {}`). \
+         Medians over the runs; ATE = APE with SE(3) alignment (first poses aligned where SE(3) is degenerate: {}); \
+         RPE over consecutive frames without alignment (evo's defaults). Machine: {}.\n",
+        args.suite.display(),
+        args.runs,
+        args.modes,
+        if args.sequential { " --sequential" } else { "" },
+        args.detector,
+        {
+            let origin: Vec<&str> = sequences
+                .iter()
+                .copied()
+                .filter(|s| {
+                    cells
+                        .iter()
+                        .any(|c| c.sequence == *s && c.runs.iter().any(|r| r.ate_alignment == "origin"))
+                })
+                .collect();
+            if origin.is_empty() {
+                "none".to_string()
+            } else {
+                origin.join(", ")
+            }
+        },
+        machine()
+    )?;
+    let metrics: [Metric; 3] = [
+        ("Table 7: ATE (m)", |r| r.ate_rmse, |r| r.ate_mean, "table7_ate.csv"),
+        (
+            "Table 8: translational RPE (m)",
+            |r| r.rpe_t_rmse,
+            |r| r.rpe_t_mean,
+            "table8_rpe_trans.csv",
+        ),
+        (
+            "Table 9: rotational RPE (deg)",
+            |r| r.rpe_r_rmse,
+            |r| r.rpe_r_mean,
+            "table9_rpe_rot.csv",
+        ),
+    ];
+    let others: Vec<Mode> = modes.iter().copied().filter(|m| *m != Mode::None).collect();
+    let has_none = modes.contains(&Mode::None);
+    for (title, rmse, mean, file) in metrics {
+        let mut header = vec!["sequence".to_string()];
+        for m in modes {
+            header.push(format!("{} RMSE", m.name()));
+            header.push(format!("{} mean", m.name()));
+        }
+        if has_none {
+            for m in &others {
+                header.push(format!("{} RMSE improvement %", m.name()));
+                header.push(format!("{} mean improvement %", m.name()));
+            }
+        }
+        let mut rows = Vec::new();
+        for s in &sequences {
+            let mut row = vec![s.to_string()];
+            for &m in modes {
+                match cell(s, m) {
+                    Some(c) => {
+                        row.push(format!("{:.5}", med(c, rmse)));
+                        row.push(format!("{:.5}", med(c, mean)));
+                    }
+                    None => row.extend(["".to_string(), "".to_string()]),
+                }
+            }
+            if let (true, Some(base)) = (has_none, cell(s, Mode::None)) {
+                for &m in &others {
+                    if let Some(c) = cell(s, m) {
+                        row.push(format!("{:.1}", improvement(med(base, rmse), med(c, rmse))));
+                        row.push(format!("{:.1}", improvement(med(base, mean), med(c, mean))));
+                    }
+                }
+            }
+            rows.push(row);
+        }
+        write_table(&mut md, title, &header, &rows)?;
+        write_csv(&args.out.join(file), &header, &rows)?;
+    }
+    // Table 12: per-stage time.
+    let header: Vec<String> = [
+        "sequence",
+        "mode",
+        "detection ms",
+        "load ms",
+        "feature extraction ms",
+        "track ms",
+        "total ms",
+        "tracked",
+        "maps",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut rows = Vec::new();
+    for c in cells {
+        rows.push(vec![
+            c.sequence.clone(),
+            c.mode.name().to_string(),
+            format!("{:.2}", med(c, |r| r.ms.detect)),
+            format!("{:.2}", med(c, |r| r.ms.load)),
+            format!("{:.2}", med(c, |r| r.ms.orb)),
+            format!("{:.2}", med(c, |r| r.ms.track)),
+            format!("{:.2}", med(c, |r| r.ms.total)),
+            format!("{:.0}/{}", med(c, |r| r.tracked as f64), c.runs[0].frames),
+            format!("{:.0}", med(c, |r| r.maps as f64)),
+        ]);
+    }
+    write_table(&mut md, "Table 12: time per frame (ms, medians)", &header, &rows)?;
+    write_csv(&args.out.join("table12_timing.csv"), &header, &rows)?;
+    // Every run.
+    let header: Vec<String> = [
+        "sequence",
+        "mode",
+        "run",
+        "ate_rmse",
+        "ate_mean",
+        "ate_alignment",
+        "rpe_t_rmse",
+        "rpe_t_mean",
+        "rpe_r_rmse_deg",
+        "rpe_r_mean_deg",
+        "tracked",
+        "frames",
+        "maps",
+        "ms_detect",
+        "ms_orb",
+        "ms_track",
+        "ms_total",
+    ]
+    .map(String::from)
+    .to_vec();
+    let rows: Vec<Vec<String>> = cells
+        .iter()
+        .flat_map(|c| {
+            c.runs.iter().enumerate().map(move |(i, r)| {
+                vec![
+                    c.sequence.clone(),
+                    c.mode.name().to_string(),
+                    i.to_string(),
+                    format!("{:.6}", r.ate_rmse),
+                    format!("{:.6}", r.ate_mean),
+                    r.ate_alignment.to_string(),
+                    format!("{:.6}", r.rpe_t_rmse),
+                    format!("{:.6}", r.rpe_t_mean),
+                    format!("{:.6}", r.rpe_r_rmse),
+                    format!("{:.6}", r.rpe_r_mean),
+                    r.tracked.to_string(),
+                    r.frames.to_string(),
+                    r.maps.to_string(),
+                    format!("{:.3}", r.ms.detect),
+                    format!("{:.3}", r.ms.orb),
+                    format!("{:.3}", r.ms.track),
+                    format!("{:.3}", r.ms.total),
+                ]
+            })
+        })
+        .collect();
+    write_csv(&args.out.join("runs.csv"), &header, &rows)?;
+    writeln!(
+        md,
+        "ATE plots (first run of each sequence and mode): `plots/<sequence>_<mode>_ate.png`."
+    )?;
+    let path = args.out.join("report.md");
+    std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(md)
+}
+
+fn write_table(md: &mut String, title: &str, header: &[String], rows: &[Vec<String>]) -> std::fmt::Result {
+    writeln!(md, "## {title}\n")?;
+    writeln!(md, "| {} |", header.join(" | "))?;
+    writeln!(md, "|{}", "---|".repeat(header.len()))?;
+    for r in rows {
+        writeln!(md, "| {} |", r.join(" | "))?;
+    }
+    writeln!(md)
+}
+
+fn write_csv(path: &Path, header: &[String], rows: &[Vec<String>]) -> Result<()> {
+    let mut text = header.join(",") + "\n";
+    for r in rows {
+        text += &(r.join(",") + "\n");
+    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// "N cores, CPU model" from /proc/cpuinfo where there is one.
+fn machine() -> String {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    format!("{cores} cores, {model}")
+}

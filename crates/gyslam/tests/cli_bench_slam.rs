@@ -1,0 +1,123 @@
+//! `gyslam bench slam`: the paper-layout tables from a small suite, and bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn gyslam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(args)
+        .output()
+        .expect("gyslam runs")
+}
+
+fn simulate(dir: &Path, camera: &str) {
+    let r = gyslam(&[
+        "sim",
+        "--camera",
+        camera,
+        "--agents",
+        "walking",
+        "--frames",
+        "40",
+        "--seed",
+        "5",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+#[test]
+fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
+    let tmp = tempfile::tempdir().unwrap();
+    let suite = tmp.path().join("suite");
+    simulate(&suite.join("walk_half"), "halfsphere");
+    simulate(&suite.join("walk_rpy"), "rpy");
+    std::fs::create_dir_all(suite.join("not_a_sequence")).unwrap();
+    let report = tmp.path().join("report");
+    let r = gyslam(&[
+        "bench",
+        "slam",
+        "--suite",
+        suite.to_str().unwrap(),
+        "--runs",
+        "1",
+        "--modes",
+        "none,box",
+        "--out",
+        report.to_str().unwrap(),
+        "--sequential",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    for title in [
+        "Table 7: ATE",
+        "Table 8: translational RPE",
+        "Table 9: rotational RPE",
+        "Table 12",
+    ] {
+        assert!(md.contains(title), "{title} missing:\n{md}");
+    }
+    assert!(md.contains("| walk_rpy |") && md.contains("| walk_half |"));
+    let ate = std::fs::read_to_string(report.join("table7_ate.csv")).unwrap();
+    let lines: Vec<&str> = ate.lines().collect();
+    assert_eq!(
+        lines[0],
+        "sequence,none RMSE,none mean,box RMSE,box mean,box RMSE improvement %,box mean improvement %"
+    );
+    assert_eq!(lines.len(), 3, "two sequences: {ate}");
+    // The numbers are evo's: the box run's RMSE equals `eval ape -a` on its trajectory.
+    let half = lines.iter().find(|l| l.starts_with("walk_half")).unwrap();
+    let box_rmse: f64 = half.split(',').nth(3).unwrap().parse().unwrap();
+    let e = gyslam(&[
+        "eval",
+        "ape",
+        suite.join("walk_half/groundtruth.txt").to_str().unwrap(),
+        report.join("runs/walk_half/box/0/trajectory.txt").to_str().unwrap(),
+        "-a",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert!(
+        (v["rmse"].as_f64().unwrap() - box_rmse).abs() < 1e-5,
+        "{v} vs {box_rmse}"
+    );
+    let runs = std::fs::read_to_string(report.join("runs.csv")).unwrap();
+    assert_eq!(runs.lines().count(), 1 + 4);
+    assert!(
+        runs.lines()
+            .any(|l| l.starts_with("walk_rpy,") && l.contains(",origin,")),
+        "{runs}"
+    );
+    for f in [
+        "table8_rpe_trans.csv",
+        "table9_rpe_rot.csv",
+        "table12_timing.csv",
+        "plots/walk_half_box_ate.png",
+    ] {
+        assert!(report.join(f).is_file(), "{f}");
+    }
+}
+
+#[test]
+fn bad_modes_and_empty_suites_are_bad_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    for (suite, extra) in [
+        (tmp.path().to_path_buf(), vec![]),
+        (tmp.path().to_path_buf(), vec!["--modes", "none,magic"]),
+        (tmp.path().join("missing"), vec![]),
+    ] {
+        let mut args = vec![
+            "bench",
+            "slam",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let r = gyslam(&args);
+        assert_eq!(r.status.code(), Some(2), "{}", String::from_utf8_lossy(&r.stderr));
+    }
+}
