@@ -28,11 +28,42 @@ pub fn object_depth(b: &[f32; 4], depth: &[f32], width: usize, height: usize) ->
 }
 
 /// Per box, the depth beyond which a reading inside it is background (`None`: the whole box
-/// is the object, as when it has too few valid readings).
+/// is the object, as when it has too few valid readings). Where boxes overlap, a box's object
+/// depth is taken from its pixels outside the other boxes: otherwise a nearer person covering
+/// part of a farther one's box would become its "object", and the farther person would pass
+/// as background.
 pub fn background_limits(boxes: &[[f32; 4]], depth: &[f32], width: usize, height: usize) -> Vec<Option<f32>> {
     boxes
         .iter()
-        .map(|b| object_depth(b, depth, width, height).map(|d| d + OBJECT_DEPTH))
+        .enumerate()
+        .map(|(i, b)| {
+            let overlapping: Vec<[f32; 4]> = boxes
+                .iter()
+                .enumerate()
+                .filter(|&(j, o)| j != i && o[0] < b[2] && b[0] < o[2] && o[1] < b[3] && b[1] < o[3])
+                .map(|(_, o)| *o)
+                .collect();
+            let own = (!overlapping.is_empty())
+                .then(|| {
+                    let masked: Vec<f32> = (0..depth.len())
+                        .map(|k| {
+                            let (x, y) = ((k % width) as f32, (k / width) as f32);
+                            let other = overlapping
+                                .iter()
+                                .any(|o| x >= o[0] && x < o[2] && y >= o[1] && y < o[3]);
+                            if other {
+                                0.0
+                            } else {
+                                depth[k]
+                            }
+                        })
+                        .collect();
+                    object_depth(b, &masked, width, height)
+                })
+                .flatten();
+            own.or_else(|| object_depth(b, depth, width, height))
+                .map(|d| d + OBJECT_DEPTH)
+        })
         .collect()
 }
 
@@ -70,5 +101,26 @@ mod tests {
         );
         assert!(!on_object(35.0, 5.0, 1.5, &b, &limits), "outside the box");
         assert!(on_object(25.0, 5.0, 4.0, &b, &[None]), "whole box");
+    }
+
+    #[test]
+    fn a_nearer_person_in_a_farther_ones_box_is_not_its_object() {
+        let (w, h) = (60, 40);
+        // Wall at 6 m; person A at 3 m in x 30..40 (box 25..45); person B at 1 m in x 10..30
+        // (box 8..32), overlapping A's box on x 25..32.
+        let mut depth = vec![6.0f32; w * h];
+        for y in 0..h {
+            for x in 30..40 {
+                depth[y * w + x] = 3.0;
+            }
+            for x in 10..30 {
+                depth[y * w + x] = 1.0;
+            }
+        }
+        let boxes = [[25.0, 0.0, 45.0, 40.0], [8.0, 0.0, 32.0, 40.0]];
+        let limits = background_limits(&boxes, &depth, w, h);
+        assert_eq!(limits[0], Some(3.5), "A's own depth, not B's");
+        assert!(on_object(35.0, 5.0, 3.0, &boxes, &limits));
+        assert!(!on_object(42.0, 5.0, 6.0, &boxes, &limits));
     }
 }

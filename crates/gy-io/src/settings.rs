@@ -5,8 +5,9 @@
 //! - ORB-SLAM3 v1.0 (`File.version: "1.0"`): `Camera1.fx .. Camera1.k3`, `Camera.width/height/fps/RGB`,
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
-//! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`. Unknown keys are
-//! ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
+//! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`) and `Detector.ConfThreshold`. Unknown keys
+//! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 use crate::opencv_yaml::{YamlDoc, YamlValue};
 use crate::text::read_text;
@@ -46,6 +47,27 @@ impl Default for OrbExtractorSettings {
     }
 }
 
+/// Which detections count as dynamic objects (gyslam's `Detector.*` keys).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorSettings {
+    /// Class ids whose boxes are dynamic (`Detector.DynamicClasses`).
+    pub dynamic_classes: Vec<usize>,
+    /// Boxes below this confidence are ignored (`Detector.ConfThreshold`).
+    pub conf_threshold: f64,
+}
+
+impl Default for DetectorSettings {
+    /// Person (0) and robot (1), the simulator's and GY-SLAM's ids; package (2) is static
+    /// unless carried, and a carried package lies inside its carrier's box. YOLOv5's
+    /// detect.py confidence default.
+    fn default() -> Self {
+        DetectorSettings {
+            dynamic_classes: vec![0, 1],
+            conf_threshold: 0.25,
+        }
+    }
+}
+
 /// Camera and front-end settings of an RGB-D sequence.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {
@@ -61,6 +83,7 @@ pub struct Settings {
     /// Raw depth units per metre (`DepthMapFactor` / `RGBD.DepthMapFactor`).
     pub depth_map_factor: f64,
     pub orb: OrbExtractorSettings,
+    pub detector: DetectorSettings,
 }
 
 struct Reader<'a> {
@@ -95,6 +118,54 @@ impl Reader<'_> {
                 format!("`{key}`: `{text}` is not a finite number"),
             )),
         }
+    }
+
+    /// `Detector.DynamicClasses` (a sequence of class ids, or one id) and
+    /// `Detector.ConfThreshold` (in [0, 1]), defaults where absent.
+    fn detector(&self) -> Result<DetectorSettings> {
+        let defaults = DetectorSettings::default();
+        let key = "Detector.DynamicClasses";
+        let dynamic_classes = match self.doc.get(key) {
+            None => defaults.dynamic_classes,
+            Some(e) => {
+                let items: Vec<String> = match &e.value {
+                    YamlValue::Sequence(items) => items.clone(),
+                    YamlValue::Scalar { text, .. } => vec![text.clone()],
+                    _ => {
+                        return Err(IoError::parse(
+                            self.path,
+                            e.line,
+                            format!("`{key}` must be a list of class ids"),
+                        ))
+                    }
+                };
+                items
+                    .iter()
+                    .map(|t| {
+                        t.trim()
+                            .parse::<usize>()
+                            .map_err(|_| IoError::parse(self.path, e.line, format!("`{key}`: `{t}` is not a class id")))
+                    })
+                    .collect::<Result<Vec<usize>>>()?
+            }
+        };
+        let conf_key = "Detector.ConfThreshold";
+        let conf_threshold = match self.f64(conf_key)? {
+            None => defaults.conf_threshold,
+            Some(c) if (0.0..=1.0).contains(&c) => c,
+            Some(c) => {
+                let line = self.doc.get(conf_key).map_or(0, |e| e.line);
+                return Err(IoError::parse(
+                    self.path,
+                    line,
+                    format!("`{conf_key}` must be in [0, 1], found {c}"),
+                ));
+            }
+        };
+        Ok(DetectorSettings {
+            dynamic_classes,
+            conf_threshold,
+        })
     }
 
     fn required_f64(&self, key: &str) -> Result<f64> {
@@ -231,6 +302,7 @@ impl Settings {
             _ => 30.0, // ORB-SLAM2's own fallback for a missing or zero fps.
         };
         let rgb = r.f64("Camera.RGB")? != Some(0.0);
+        let detector = r.detector()?;
         Ok(Settings {
             format,
             camera,
@@ -240,6 +312,7 @@ impl Settings {
             th_depth,
             depth_map_factor,
             orb,
+            detector,
         })
     }
 
@@ -321,6 +394,7 @@ impl Settings {
             th_depth: 40.0,
             depth_map_factor,
             orb: OrbExtractorSettings::default(),
+            detector: DetectorSettings::default(),
         })
     }
 
@@ -376,6 +450,13 @@ impl Settings {
             o.n_levels,
             o.ini_th_fast,
             o.min_th_fast
+        );
+        let classes: Vec<String> = self.detector.dynamic_classes.iter().map(|c| c.to_string()).collect();
+        let _ = write!(
+            s,
+            "\n# gyslam: class ids treated as dynamic, and the detections' confidence threshold\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\n",
+            classes.join(", "),
+            yaml_float(self.detector.conf_threshold)
         );
         s
     }
@@ -478,5 +559,24 @@ mod tests {
         assert_eq!(s.orb.n_levels, 8);
         assert_eq!(s.fps, 30.0);
         assert!(s.rgb);
+        assert_eq!(s.detector, DetectorSettings::default());
+    }
+
+    #[test]
+    fn detector_keys_are_read_written_and_checked() {
+        let text = format!("{ORBSLAM3_TUM3}Detector.DynamicClasses: [0, 1, 2]\nDetector.ConfThreshold: 0.4\n");
+        let s = parse(&text).unwrap();
+        assert_eq!(s.detector.dynamic_classes, vec![0, 1, 2]);
+        assert_eq!(s.detector.conf_threshold, 0.4);
+        assert_eq!(parse(&s.to_orbslam3_yaml()).unwrap().detector, s.detector);
+        let one = format!("{ORBSLAM3_TUM3}Detector.DynamicClasses: 0\n");
+        assert_eq!(parse(&one).unwrap().detector.dynamic_classes, vec![0]);
+        let bad = format!("{ORBSLAM3_TUM3}Detector.DynamicClasses: [0, person]\n");
+        assert!(parse(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("`person` is not a class id"));
+        let conf = format!("{ORBSLAM3_TUM3}Detector.ConfThreshold: 1.5\n");
+        assert!(parse(&conf).unwrap_err().to_string().contains("must be in [0, 1]"));
     }
 }

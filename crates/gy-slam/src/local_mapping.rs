@@ -61,8 +61,20 @@ impl LocalMapping {
         }
     }
 
+    /// Everything for one keyframe, in line (the map stays borrowed throughout).
     pub fn process(&mut self, map: &mut Map, keyframe: KeyFrameId, rig: &Rig) {
-        let Some(kf) = map.keyframe(keyframe) else { return };
+        let mut ba = self.before_adjustment(map, keyframe, rig);
+        if let Some(ba) = &mut ba {
+            ba.optimise(rig);
+        }
+        self.after_adjustment(map, keyframe, ba, rig);
+    }
+
+    /// The first half of [`LocalMapping::process`], under the map's lock: point upkeep,
+    /// covisibility, culling, triangulation and fusion; returns the local bundle adjustment
+    /// to run, which needs no lock (its problem is a copy).
+    pub fn before_adjustment(&mut self, map: &mut Map, keyframe: KeyFrameId, rig: &Rig) -> Option<LocalBa> {
+        let kf = map.keyframe(keyframe)?;
         let points: Vec<(usize, MapPointId)> = kf
             .points
             .iter()
@@ -87,9 +99,21 @@ impl LocalMapping {
             self.fused += crate::fusion::search_in_neighbours(map, keyframe, rig);
         }
         if self.options.bundle_adjust && map.keyframe_count() > 2 {
-            self.ba_outliers += local_bundle_adjustment(map, keyframe, rig);
+            LocalBa::prepare(map, keyframe, rig)
+        } else {
+            None
         }
-        self.cull_keyframes(map, keyframe, rig);
+    }
+
+    /// The second half, under the lock again: the adjustment's results written back (to what
+    /// still exists), then keyframe culling.
+    pub fn after_adjustment(&mut self, map: &mut Map, keyframe: KeyFrameId, ba: Option<LocalBa>, rig: &Rig) {
+        if let Some(ba) = ba {
+            self.ba_outliers += ba.apply(map, rig);
+        }
+        if map.keyframe(keyframe).is_some() {
+            self.cull_keyframes(map, keyframe, rig);
+        }
     }
 
     /// ORB-SLAM's `MapPointCulling`: a recent point goes if tracking found it in under a quarter
@@ -151,90 +175,140 @@ impl LocalMapping {
     }
 }
 
-/// ORB-SLAM's `LocalBundleAdjustment`: the keyframe and its covisible neighbours move, the
-/// other observers of their points are fixed (and so is the map's first keyframe); five
-/// robust iterations, then the wrong matches are set aside and ten plain iterations follow;
-/// observations still wrong afterwards are removed from the map. Returns how many.
-pub fn local_bundle_adjustment(map: &mut Map, current: KeyFrameId, rig: &Rig) -> usize {
-    let Some(kf) = map.keyframe(current) else { return 0 };
-    let mut local: Vec<KeyFrameId> = vec![current];
-    local.extend(kf.covisibility.iter().map(|&(k, _)| k));
-    let local_set: HashSet<KeyFrameId> = local.iter().copied().collect();
-    let mut points: Vec<MapPointId> = Vec::new();
-    let mut seen = HashSet::new();
-    for &k in &local {
-        if let Some(kf) = map.keyframe(k) {
-            points.extend(
-                kf.points
-                    .iter()
-                    .flatten()
-                    .filter(|&&p| map.point(p).is_some() && seen.insert(p)),
-            );
-        }
-    }
-    let mut problem = BaProblem::default();
-    let mut camera_of: HashMap<KeyFrameId, usize> = HashMap::new();
-    let mut cameras: Vec<KeyFrameId> = Vec::new();
-    let mut owners: Vec<(MapPointId, KeyFrameId)> = Vec::new();
-    for (j, &p) in points.iter().enumerate() {
-        let mp = map.point(p).expect("listed live");
-        problem.points.push(mp.position);
-        for &(k, i) in &mp.observations {
-            let Some(kf) = map.keyframe(k) else { continue };
-            let c = *camera_of.entry(k).or_insert_with(|| {
-                cameras.push(k);
-                problem.cameras.push(BaCamera {
-                    pose: kf.pose,
-                    fixed: !local_set.contains(&k) || k.0 == 0,
-                });
-                problem.cameras.len() - 1
-            });
-            let (u, v) = kf.positions[i];
-            problem.observations.push(BaObservation {
-                camera: c,
-                point: j,
-                u: u as f64,
-                v: v as f64,
-                right_u: (kf.right_u[i] >= 0.0).then_some(kf.right_u[i] as f64),
-                inv_sigma2: 1.0 / rig.level_sigma2[kf.keypoints[i].level as usize],
-            });
-            owners.push((p, k));
-        }
-    }
-    if problem.cameras.iter().all(|c| c.fixed) || problem.observations.is_empty() {
-        return 0;
-    }
-    if !problem.cameras.iter().any(|c| c.fixed) {
-        // Every observer is in the window: without an anchor the window's pose is free (a
-        // gauge freedom), and it drifts. Fix the oldest keyframe.
-        let oldest = (0..cameras.len()).min_by_key(|&c| cameras[c]).expect("cameras");
-        problem.cameras[oldest].fixed = true;
-    }
-    let n = problem.observations.len();
-    let mut ba = BundleAdjuster::new(problem, rig);
-    ba.optimise(5, &vec![true; n], true);
-    let good = |ba: &BundleAdjuster, k: usize| ba.chi2(k).is_some_and(|c| c <= ba.problem.observations[k].threshold());
-    let inliers: Vec<bool> = (0..n).map(|k| good(&ba, k)).collect();
-    ba.optimise(10, &inliers, false);
-    let wrong: Vec<usize> = (0..n).filter(|&k| !good(&ba, k)).collect();
-    for (c, &k) in cameras.iter().enumerate() {
-        if !ba.problem.cameras[c].fixed {
-            if let Some(kf) = map.keyframe_mut(k) {
-                kf.pose = ba.problem.cameras[c].pose;
+/// Keyframes that move in one local bundle adjustment: the current one and its most covisible
+/// neighbours. ORB-SLAM's RGB-D window has no cap, but its keyframe culling usually keeps the
+/// window small; where a camera keeps looking at one place with people walking through it
+/// (the simulator's walking halfsphere: 80+ mutually covisible keyframes), the reduced system
+/// grows with the square of the window per point and one adjustment took minutes. The others
+/// still constrain the window as fixed observers.
+pub const MAX_LOCAL_KEYFRAMES: usize = 20;
+
+/// ORB-SLAM's `LocalBundleAdjustment`: the keyframe and its covisible neighbours (the
+/// [`MAX_LOCAL_KEYFRAMES`] most covisible) move, the other observers of their points are fixed
+/// (and so is the map's first keyframe); five robust iterations, then the wrong matches are
+/// set aside and ten plain iterations follow; observations still wrong afterwards are removed
+/// from the map. Built from the map ([`LocalBa::prepare`]), optimised on its own copy of the
+/// poses and points ([`LocalBa::optimise`], no lock needed: tracking goes on meanwhile), then
+/// written back ([`LocalBa::apply`]).
+pub struct LocalBa {
+    problem: BaProblem,
+    cameras: Vec<KeyFrameId>,
+    points: Vec<MapPointId>,
+    owners: Vec<(MapPointId, KeyFrameId)>,
+    /// Observations still wrong after the optimisation.
+    wrong: Vec<usize>,
+}
+
+impl LocalBa {
+    /// The problem around `current`, or `None` when there is nothing to adjust.
+    pub fn prepare(map: &Map, current: KeyFrameId, rig: &Rig) -> Option<LocalBa> {
+        let kf = map.keyframe(current)?;
+        let mut local: Vec<KeyFrameId> = vec![current];
+        local.extend(
+            kf.covisibility
+                .iter()
+                .map(|&(k, _)| k)
+                .filter(|&k| k != current)
+                .take(MAX_LOCAL_KEYFRAMES - 1),
+        );
+        let local_set: HashSet<KeyFrameId> = local.iter().copied().collect();
+        let mut points: Vec<MapPointId> = Vec::new();
+        let mut seen = HashSet::new();
+        for &k in &local {
+            if let Some(kf) = map.keyframe(k) {
+                points.extend(
+                    kf.points
+                        .iter()
+                        .flatten()
+                        .filter(|&&p| map.point(p).is_some() && seen.insert(p)),
+                );
             }
         }
-    }
-    for (j, &p) in points.iter().enumerate() {
-        if let Some(mp) = map.point_mut(p) {
-            mp.position = ba.problem.points[j];
+        let mut problem = BaProblem::default();
+        let mut camera_of: HashMap<KeyFrameId, usize> = HashMap::new();
+        let mut cameras: Vec<KeyFrameId> = Vec::new();
+        let mut owners: Vec<(MapPointId, KeyFrameId)> = Vec::new();
+        for (j, &p) in points.iter().enumerate() {
+            let mp = map.point(p).expect("listed live");
+            problem.points.push(mp.position);
+            for &(k, i) in &mp.observations {
+                let Some(kf) = map.keyframe(k) else { continue };
+                let c = *camera_of.entry(k).or_insert_with(|| {
+                    cameras.push(k);
+                    problem.cameras.push(BaCamera {
+                        pose: kf.pose,
+                        fixed: !local_set.contains(&k) || k.0 == 0,
+                    });
+                    problem.cameras.len() - 1
+                });
+                let (u, v) = kf.positions[i];
+                problem.observations.push(BaObservation {
+                    camera: c,
+                    point: j,
+                    u: u as f64,
+                    v: v as f64,
+                    right_u: (kf.right_u[i] >= 0.0).then_some(kf.right_u[i] as f64),
+                    inv_sigma2: 1.0 / rig.level_sigma2[kf.keypoints[i].level as usize],
+                });
+                owners.push((p, k));
+            }
         }
+        if problem.cameras.iter().all(|c| c.fixed) || problem.observations.is_empty() {
+            return None;
+        }
+        if !problem.cameras.iter().any(|c| c.fixed) {
+            // Every observer is in the window: without an anchor the window's pose is free (a
+            // gauge freedom), and it drifts. Fix the oldest keyframe.
+            let oldest = (0..cameras.len()).min_by_key(|&c| cameras[c]).expect("cameras");
+            problem.cameras[oldest].fixed = true;
+        }
+        Some(LocalBa {
+            problem,
+            cameras,
+            points,
+            owners,
+            wrong: Vec::new(),
+        })
     }
-    for &k in &wrong {
-        let (p, kf) = owners[k];
-        map.erase_observation(p, kf);
+
+    /// Five robust iterations, the wrong matches set aside, ten plain ones.
+    pub fn optimise(&mut self, rig: &Rig) {
+        let n = self.problem.observations.len();
+        let mut ba = BundleAdjuster::new(std::mem::take(&mut self.problem), rig);
+        ba.optimise(5, &vec![true; n], true);
+        let good =
+            |ba: &BundleAdjuster, k: usize| ba.chi2(k).is_some_and(|c| c <= ba.problem.observations[k].threshold());
+        let inliers: Vec<bool> = (0..n).map(|k| good(&ba, k)).collect();
+        ba.optimise(10, &inliers, false);
+        self.wrong = (0..n).filter(|&k| !good(&ba, k)).collect();
+        self.problem = ba.problem;
     }
-    for &p in &points {
-        map.update_normal_and_depth(p, rig);
+
+    /// Write the adjusted poses and points back, to the keyframes and points that still exist
+    /// (tracking or culling may have changed the map meanwhile), and remove the wrong
+    /// observations. Returns how many were removed.
+    pub fn apply(self, map: &mut Map, rig: &Rig) -> usize {
+        for (c, &k) in self.cameras.iter().enumerate() {
+            if !self.problem.cameras[c].fixed {
+                if let Some(kf) = map.keyframe_mut(k) {
+                    kf.pose = self.problem.cameras[c].pose;
+                }
+            }
+        }
+        for (j, &p) in self.points.iter().enumerate() {
+            if let Some(mp) = map.point_mut(p) {
+                mp.position = self.problem.points[j];
+            }
+        }
+        for &k in &self.wrong {
+            let (p, kf) = self.owners[k];
+            map.erase_observation(p, kf);
+        }
+        for &p in &self.points {
+            if map.point(p).is_some() {
+                map.update_normal_and_depth(p, rig);
+            }
+        }
+        self.wrong.len()
     }
-    wrong.len()
 }

@@ -2,7 +2,8 @@
 //! or in its own thread fed by a queue of keyframes (ORB-SLAM's Local Mapping thread).
 //!
 //! The map is shared behind one `RwLock`: tracking holds it while it tracks a frame, local
-//! mapping while it processes a keyframe. They alternate; local mapping's work lands in the
+//! mapping while it processes a keyframe, except for the local bundle adjustment, which runs
+//! on a copy of its window between two short locks. They alternate; local mapping's work lands in the
 //! time the tracking thread waits for the next frame's features (decoded and extracted in the
 //! pipeline's producer thread), so keyframe frames no longer pay for it.
 //! Messages carry the map's epoch: keyframes queued for a map that tracking has since replaced
@@ -83,19 +84,34 @@ impl Mapper {
                 let mut stats = MappingStats::default();
                 let mut current = LocalMapping::new(options);
                 let mut epoch = usize::MAX;
+                let lock = || map.write().unwrap_or_else(|poisoned| poisoned.into_inner());
                 for (message_epoch, keyframe) in rx {
-                    {
-                        let mut map = map.write().unwrap_or_else(|poisoned| poisoned.into_inner());
+                    let ba = {
+                        let mut map = lock();
                         if map.epoch != message_epoch {
                             stats.stale += 1;
+                            None
                         } else {
                             if epoch != message_epoch {
                                 stats.add(&current);
                                 current = LocalMapping::new(options);
                                 epoch = message_epoch;
                             }
-                            current.process(&mut map, keyframe, &rig);
+                            Some(current.before_adjustment(&mut map, keyframe, &rig))
+                        }
+                    };
+                    if let Some(mut ba) = ba {
+                        // Bundle adjustment runs on its own copy, without the lock: tracking
+                        // goes on meanwhile (it took seconds on large windows).
+                        if let Some(ba) = &mut ba {
+                            ba.optimise(&rig);
+                        }
+                        let mut map = lock();
+                        if map.epoch == message_epoch {
+                            current.after_adjustment(&mut map, keyframe, ba, &rig);
                             stats.keyframes_processed += 1;
+                        } else {
+                            stats.stale += 1;
                         }
                     }
                     left.fetch_sub(1, Ordering::AcqRel);

@@ -184,30 +184,40 @@ impl<'a> BundleAdjuster<'a> {
                     d
                 };
                 let hll_inv: Vec<Option<Matrix3<f64>>> = hll.iter().map(|m| damp3(m).try_inverse()).collect();
-                let mut s = DMatrix::<f64>::zeros(6 * np, 6 * np);
-                let mut rhs = DVector::<f64>::zeros(6 * np);
-                for (i, (h, b)) in hpp.iter().zip(&bp).enumerate() {
+                // The reduced camera system, block by block in fixed-size 6x6 blocks (dynamic
+                // matrix views made the Schur complement the slowest part of a large window),
+                // then copied into one dense matrix for the Cholesky factorisation.
+                let mut blocks = vec![Matrix6::<f64>::zeros(); np * np];
+                let mut rhs_blocks = bp.clone();
+                for (i, h) in hpp.iter().enumerate() {
                     let mut d = *h;
                     for j in 0..6 {
                         d[(j, j)] += lambda * h[(j, j)].max(1e-6);
                     }
-                    s.view_mut((6 * i, 6 * i), (6, 6)).copy_from(&d);
-                    rhs.rows_mut(6 * i, 6).copy_from(b);
+                    blocks[i * np + i] = d;
                 }
                 for (l, obs) in by_point.iter().enumerate() {
                     let Some(inv) = hll_inv[l] else { continue };
-                    for &a in obs {
+                    for (i, &a) in obs.iter().enumerate() {
                         let (sa, wa) = hpl[a].expect("listed");
                         let wa_inv = wa * inv;
-                        let r = wa_inv * bl[l];
-                        let mut seg = rhs.rows_mut(6 * sa, 6);
-                        seg -= r;
-                        for &b in obs {
+                        rhs_blocks[sa] -= wa_inv * bl[l];
+                        blocks[sa * np + sa] -= wa_inv * wa.transpose();
+                        // The system is symmetric: each pair once, its transpose for the other.
+                        for &b in &obs[i + 1..] {
                             let (sb, wb) = hpl[b].expect("listed");
                             let block = wa_inv * wb.transpose();
-                            let mut view = s.view_mut((6 * sa, 6 * sb), (6, 6));
-                            view -= block;
+                            blocks[sa * np + sb] -= block;
+                            blocks[sb * np + sa] -= block.transpose();
                         }
+                    }
+                }
+                let mut s = DMatrix::<f64>::zeros(6 * np, 6 * np);
+                let mut rhs = DVector::<f64>::zeros(6 * np);
+                for i in 0..np {
+                    rhs.rows_mut(6 * i, 6).copy_from(&rhs_blocks[i]);
+                    for j in 0..np {
+                        s.view_mut((6 * i, 6 * j), (6, 6)).copy_from(&blocks[i * np + j]);
                     }
                 }
                 let dp = if np > 0 {

@@ -14,7 +14,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use super::run_dense;
-use super::run_detections::{box_mask, drop_object_features, BoxSource, DynamicFilter};
+use super::run_detections::{box_mask, object_mask, BoxSource, DynamicFilter};
 use crate::cli::RunArgs;
 use crate::exit::BadInput;
 use gy_dense::{DenseMapper, KeyframeInput};
@@ -119,26 +119,24 @@ fn prepare(
         Err(e) => (Vec::new(), Some(e)),
     };
     let detect_ms = ms(detect_start);
-    let mask = if filter == DynamicFilter::Box {
-        box_mask(&boxes, size)
-    } else {
-        None
+    let depth_size = (frame.depth.width as usize, frame.depth.height as usize);
+    let depth = frame.depth.to_metres();
+    let orb_start = Instant::now();
+    let mask = match filter {
+        DynamicFilter::Box => box_mask(&boxes, size),
+        // The depth image is registered to the colour one (same size) in TUM layout; where it
+        // is not, there is no per-pixel object and the whole box is masked.
+        DynamicFilter::BoxDepth if depth_size == (size.0 as usize, size.1 as usize) => {
+            object_mask(&boxes, &depth, depth_size)
+        }
+        DynamicFilter::BoxDepth => box_mask(&boxes, size),
     };
     let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
-    let orb_start = Instant::now();
     let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
     let result = gray
         .map_err(|e| e.to_string())
         .and_then(|g| extractor.extract(&g, mask.as_ref(), 1).map_err(|e| e.to_string()))
-        .map(|features| {
-            let size = (frame.depth.width as usize, frame.depth.height as usize);
-            let depth = frame.depth.to_metres();
-            let features = match filter {
-                DynamicFilter::Box => features,
-                DynamicFilter::BoxDepth => drop_object_features(features, &boxes, &depth, size),
-            };
-            (features, depth, size, rgb)
-        });
+        .map(|features| (features, depth, depth_size, rgb));
     Prepared {
         index,
         timestamp,
@@ -238,12 +236,12 @@ pub fn run(args: RunArgs) -> Result<()> {
 
 /// Run SLAM as `args` say and write the outputs; the statistics are returned too.
 pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
-    let source = BoxSource::parse(&args.detector, &args.sequence).map_err(BadInput)?;
     if args.viewer {
         eprintln!("warning: --viewer: no viewer in this build; running without one");
     }
     let wall = Instant::now();
     let settings = settings_for(&args.sequence, args.settings.as_deref())?;
+    let source = BoxSource::parse(&args.detector, &args.sequence, &settings.detector).map_err(BadInput)?;
     let options = SequenceOptions {
         depth_factor: settings.depth_map_factor,
         ..SequenceOptions::default()

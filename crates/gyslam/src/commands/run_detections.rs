@@ -6,30 +6,33 @@ use std::path::{Path, PathBuf};
 
 use gy_dense::dynamic::{background_limits, on_object};
 use gy_detect::yolo_files::parse_detections;
-use gy_io::TumSequence;
+use gy_io::{DetectorSettings, TumSequence};
 use gy_orb::FeatureMask;
 
-/// Classes treated as dynamic: person and robot (the simulator's and the paper's ids 0 and 1).
-/// A package (2) is static unless carried, and a carried package lies inside its carrier's
-/// box, so leaving packages out loses nothing.
-pub const DYNAMIC_CLASSES: [usize; 2] = [0, 1];
-/// Boxes below this confidence are ignored (YOLOv5's detect.py default).
-pub const MIN_CONFIDENCE: f64 = 0.25;
-
+/// Where boxes come from. Which classes are dynamic and the confidence threshold come from the
+/// settings (`Detector.DynamicClasses`, default person and robot; `Detector.ConfThreshold`,
+/// default 0.25): a package is static unless carried, and a carried package lies inside its
+/// carrier's box, so leaving packages out loses nothing.
 #[derive(Debug, Clone, PartialEq)]
 pub enum BoxSource {
     None,
     /// Precomputed detections in `DIR/labels/<rgb stem>.txt` (YOLO format, optional confidence).
-    Labels(PathBuf),
+    Labels {
+        dir: PathBuf,
+        select: DetectorSettings,
+    },
 }
 
 impl BoxSource {
     /// From `--detector`: `none` or `labels` (the model-backed `gy` arrives with the shipped
     /// weights and the detection thread).
-    pub fn parse(spec: &str, sequence: &Path) -> Result<BoxSource, String> {
+    pub fn parse(spec: &str, sequence: &Path, select: &DetectorSettings) -> Result<BoxSource, String> {
         match spec {
             "none" => Ok(BoxSource::None),
-            "labels" => Ok(BoxSource::Labels(sequence.join("labels"))),
+            "labels" => Ok(BoxSource::Labels {
+                dir: sequence.join("labels"),
+                select: select.clone(),
+            }),
             other => Err(format!(
                 "--detector {other}: available are `none` and `labels` (the GY model needs the shipped weights, not built yet)"
             )),
@@ -39,7 +42,7 @@ impl BoxSource {
     /// The dynamic boxes of frame `index` in pixels (`x0 y0 x1 y1`), clipped to the image.
     /// `Err` names the file (and line) at fault; a missing file is an error too.
     pub fn boxes(&self, sequence: &TumSequence, index: usize, (w, h): (u32, u32)) -> Result<Vec<[f32; 4]>, String> {
-        let BoxSource::Labels(dir) = self else {
+        let BoxSource::Labels { dir, select } = self else {
             return Ok(Vec::new());
         };
         let stem = sequence.frames[index]
@@ -54,7 +57,7 @@ impl BoxSource {
         let (fw, fh) = (w as f64, h as f64);
         Ok(detections
             .into_iter()
-            .filter(|d| DYNAMIC_CLASSES.contains(&d.class) && d.conf >= MIN_CONFIDENCE)
+            .filter(|d| select.dynamic_classes.contains(&d.class) && d.conf >= select.conf_threshold)
             .map(|d| {
                 [
                     (d.bbox.x1 * fw).clamp(0.0, fw) as f32,
@@ -98,34 +101,70 @@ impl DynamicFilter {
     }
 }
 
-/// `BoxDepth`: drop the keypoints on the objects of `boxes` (inside a box and not clearly behind
-/// its object, or without depth). Returns the features kept.
-pub fn drop_object_features(
-    features: gy_orb::Features,
-    boxes: &[[f32; 4]],
-    depth: &[f32],
-    (width, height): (usize, usize),
-) -> gy_orb::Features {
+/// Pixels around an object's silhouette that stay masked too (`BoxDepth`): an ORB descriptor
+/// reads a 31-pixel patch, so a corner next to a person partly describes the person.
+pub const SILHOUETTE_MARGIN: usize = 10;
+
+/// `BoxDepth`'s mask: inside each box, the object's pixels (not clearly behind its depth, or
+/// without depth) grown by [`SILHOUETTE_MARGIN`]; the background seen around the object stays
+/// open. Masking before extraction lets the extractor spend its feature budget on what is
+/// left. `None` without boxes.
+pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, usize)) -> Option<FeatureMask> {
     if boxes.is_empty() {
-        return features;
+        return None;
     }
     let limits = background_limits(boxes, depth, width, height);
-    let gy_orb::Features { keypoints, descriptors } = features;
-    let mut kept = gy_orb::Features::default();
-    for (k, d) in keypoints.into_iter().zip(descriptors) {
-        let (x, y) = (k.x.round() as usize, k.y.round() as usize);
-        let z = if x < width && y < height {
-            depth[y * width + x]
-        } else {
-            0.0
-        };
-        let on_object = on_object(k.x, k.y, z, boxes, &limits);
-        if !on_object {
-            kept.keypoints.push(k);
-            kept.descriptors.push(d);
+    let mut object = vec![0u8; width * height];
+    for b in boxes {
+        let (x0, y0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
+        let (x1, y1) = (
+            (b[2].ceil().max(0.0) as usize).min(width),
+            (b[3].ceil().max(0.0) as usize).min(height),
+        );
+        for y in y0..y1 {
+            for x in x0..x1 {
+                if on_object(x as f32, y as f32, depth[y * width + x], boxes, &limits) {
+                    object[y * width + x] = 1;
+                }
+            }
         }
     }
-    kept
+    let grown = dilate(&object, width, height, SILHOUETTE_MARGIN);
+    let mut mask = FeatureMask::new(width, height);
+    mask.data = grown;
+    Some(mask)
+}
+
+/// Binary dilation by a (2r+1)-square, separably with running counts: O(pixels).
+fn dilate(src: &[u8], w: usize, h: usize, r: usize) -> Vec<u8> {
+    let mut rows = vec![0u8; w * h];
+    for y in 0..h {
+        let line = &src[y * w..(y + 1) * w];
+        let mut count: usize = line[..r.min(w)].iter().map(|&v| v as usize).sum();
+        for x in 0..w {
+            if x + r < w {
+                count += line[x + r] as usize;
+            }
+            if x > r {
+                count -= line[x - r - 1] as usize;
+            }
+            rows[y * w + x] = (count > 0) as u8;
+        }
+    }
+    let mut out = vec![0u8; w * h];
+    for x in 0..w {
+        let mut count: usize = (0..r.min(h)).map(|y| rows[y * w + x] as usize).sum();
+        for y in 0..h {
+            if y + r < h {
+                count += rows[(y + r) * w + x] as usize;
+            }
+            if y > r {
+                count -= rows[(y - r - 1) * w + x] as usize;
+            }
+            out[y * w + x] = (count > 0) as u8;
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -133,33 +172,36 @@ mod tests {
     use super::*;
 
     #[test]
-    fn box_depth_drops_the_object_and_keeps_the_background_behind_it() {
-        let (w, h) = (40usize, 30usize);
-        // Background at 3 m; a "person" at 1 m filling x 10..20 of the box x 5..25.
+    fn the_object_mask_covers_the_person_and_its_rim_not_the_wall_behind() {
+        let (w, h) = (80usize, 40usize);
         let mut depth = vec![3.0f32; w * h];
+        // A person at 1 m filling a third of its box's width, a wall at 3 m around it.
         for y in 0..h {
-            for x in 10..20 {
+            for x in 30..50 {
                 depth[y * w + x] = 1.0;
             }
         }
-        let kp = |x: f32, y: f32| gy_orb::KeyPoint {
-            x,
-            y,
-            level: 0,
-            angle: 0.0,
-            response: 1.0,
-            size: 31.0,
-        };
-        let features = gy_orb::Features {
-            keypoints: vec![kp(15.0, 10.0), kp(7.0, 10.0), kp(30.0, 10.0)],
-            descriptors: vec![[0u8; 32]; 3],
-        };
-        let kept = drop_object_features(features, &[[5.0, 0.0, 25.0, 30.0]], &depth, (w, h));
-        let xs: Vec<f32> = kept.keypoints.iter().map(|k| k.x).collect();
-        assert_eq!(
-            xs,
-            vec![7.0, 30.0],
-            "the person's feature goes, the background's and the outside one stay"
+        let mask = object_mask(&[[10.0, 0.0, 70.0, 40.0]], &depth, (w, h)).unwrap();
+        assert!(mask.forbidden(40.0, 20.0), "the person");
+        assert!(mask.forbidden(21.0, 20.0) && mask.forbidden(59.0, 20.0), "its rim");
+        assert!(
+            !mask.forbidden(18.0, 20.0) && !mask.forbidden(62.0, 20.0),
+            "the wall behind"
         );
+        assert!(!mask.forbidden(75.0, 20.0), "outside the box");
+        assert!(object_mask(&[], &depth, (w, h)).is_none());
+        // Dilation agrees with the direct definition.
+        let mut src = vec![0u8; 12 * 9];
+        src[4 * 12 + 5] = 1;
+        src[12 + 1] = 1;
+        let d = dilate(&src, 12, 9, 2);
+        for y in 0..9i64 {
+            for x in 0..12i64 {
+                let near = [(5i64, 4i64), (1, 1)]
+                    .iter()
+                    .any(|&(px, py)| (x - px).abs() <= 2 && (y - py).abs() <= 2);
+                assert_eq!(d[(y * 12 + x) as usize] == 1, near, "({x}, {y})");
+            }
+        }
     }
 }
