@@ -574,9 +574,11 @@ pub struct RunArgs {
     /// octree.bt, grid.pgm, grid.yaml, grid.png, cloud_top.png) unless --no-dense.
     #[arg(long, value_name = "OUT")]
     pub out: PathBuf,
-    /// Dynamic-object boxes: `none` (plain ORB-SLAM3-style RGB-D SLAM) or `labels` (precomputed
-    /// detections in DIR/labels/<rgb stem>.txt, YOLO format with optional confidence; features
-    /// inside person and robot boxes are not extracted).
+    /// Dynamic-object boxes: `none` (plain ORB-SLAM3-style RGB-D SLAM), `labels` (precomputed
+    /// detections in DIR/labels/<rgb stem>.txt, YOLO format with optional confidence), or
+    /// `gy:WEIGHTS.safetensors` (the GY network, nc 3, YOLOv5-named weights, run on every frame
+    /// in its own thread at 320 px; `MODEL:WEIGHTS` for another shipped model or a model YAML).
+    /// Boxes of the settings' Detector.DynamicClasses (default person, robot) are dynamic.
     #[arg(long, default_value = "none")]
     pub detector: String,
     /// Turn the dense mapping thread off.

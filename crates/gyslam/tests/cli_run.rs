@@ -353,3 +353,56 @@ fn a_bad_labels_file_is_reported_and_the_frame_tracked_without_boxes() {
     ]);
     assert_eq!(r.status.code(), Some(2));
 }
+
+#[test]
+fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
+    let Some(weights) = gy_testdata::shared!("fixtures/detector/gy_nc3.safetensors") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate_walking(&seq, 12);
+    let spec = format!("gy:{}", weights.display());
+    for sequential in [false, true] {
+        let mut args = vec![
+            "run",
+            "--sequence",
+            seq.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--detector",
+            &spec,
+            "--no-dense",
+        ];
+        if sequential {
+            args.push("--sequential");
+        }
+        let r = gyslam(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let s = stats(&out);
+        assert_eq!(s["detector"], spec.as_str());
+        assert_eq!(s["detection_failures"], 0);
+        assert!(
+            s["ms_per_frame"]["detect"].as_f64().unwrap() > 1.0,
+            "the network ran: {s}"
+        );
+    }
+    // Plain `gy` (no trained model ships yet), missing weights and a bad model name: bad input.
+    for bad in ["gy", "gy:/no/such.safetensors", "nomodel:x.safetensors", "gy:"] {
+        let r = gyslam(&[
+            "run",
+            "--sequence",
+            seq.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--detector",
+            bad,
+        ]);
+        assert_eq!(
+            r.status.code(),
+            Some(2),
+            "{bad}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+    }
+}

@@ -1,6 +1,7 @@
 //! `gyslam run`: RGB-D SLAM over a TUM-layout sequence. Wiring only: frames are decoded and
-//! their ORB features extracted in a producer thread (or in line with `--sequential`), and the
-//! tracker (gy-slam) consumes them in order.
+//! their boxes found (labels or a detector) in one thread, their ORB features extracted in a
+//! second (or both in line with `--sequential`), and the tracker (gy-slam) consumes them in
+//! order; local mapping and dense mapping have their own threads.
 
 use std::path::Path;
 use std::sync::mpsc;
@@ -86,57 +87,71 @@ struct Prepared {
     orb_ms: f64,
 }
 
-fn prepare(
-    sequence: &TumSequence,
-    extractor: &OrbExtractor,
-    source: &BoxSource,
-    filter: DynamicFilter,
-    keep_rgb: bool,
+/// A frame decoded and its boxes found (the first pipeline stage).
+struct Loaded {
     index: usize,
-) -> Prepared {
+    timestamp: f64,
+    frame: std::result::Result<gy_io::Frame, String>,
+    boxes: Vec<[f32; 4]>,
+    detection_error: Option<String>,
+    load_ms: f64,
+    detect_ms: f64,
+}
+
+fn load_and_detect(sequence: &TumSequence, source: &BoxSource, index: usize) -> Loaded {
     let start = Instant::now();
     let timestamp = sequence.frames[index].timestamp;
-    let frame = match sequence.load_frame(index) {
-        Ok(f) => f,
-        Err(e) => {
-            return Prepared {
-                index,
-                timestamp,
-                result: Err(e.to_string()),
-                boxes: Vec::new(),
-                detection_error: None,
-                load_ms: ms(start),
-                detect_ms: 0.0,
-                orb_ms: 0.0,
-            }
-        }
-    };
-    let size = frame.rgb.dimensions();
+    let frame = sequence.load_frame(index).map_err(|e| e.to_string());
     let load_ms = ms(start);
     let detect_start = Instant::now();
-    let (boxes, detection_error) = match source.boxes(sequence, index, size) {
-        Ok(b) => (b, None),
-        Err(e) => (Vec::new(), Some(e)),
+    let (boxes, detection_error) = match &frame {
+        Ok(f) => match source.boxes(sequence, index, &f.rgb) {
+            Ok(b) => (b, None),
+            Err(e) => (Vec::new(), Some(e)),
+        },
+        Err(_) => (Vec::new(), None),
     };
-    let detect_ms = ms(detect_start);
-    let depth_size = (frame.depth.width as usize, frame.depth.height as usize);
-    let depth = frame.depth.to_metres();
+    Loaded {
+        index,
+        timestamp,
+        frame,
+        boxes,
+        detection_error,
+        load_ms,
+        detect_ms: ms(detect_start),
+    }
+}
+
+/// The second stage: the feature mask from the boxes, and ORB extraction.
+fn extract(loaded: Loaded, extractor: &OrbExtractor, filter: DynamicFilter, keep_rgb: bool) -> Prepared {
+    let Loaded {
+        index,
+        timestamp,
+        frame,
+        boxes,
+        detection_error,
+        load_ms,
+        detect_ms,
+    } = loaded;
     let orb_start = Instant::now();
-    let mask = match filter {
-        DynamicFilter::Box => box_mask(&boxes, size),
-        // The depth image is registered to the colour one (same size) in TUM layout; where it
-        // is not, there is no per-pixel object and the whole box is masked.
-        DynamicFilter::BoxDepth if depth_size == (size.0 as usize, size.1 as usize) => {
-            object_mask(&boxes, &depth, depth_size)
-        }
-        DynamicFilter::BoxDepth => box_mask(&boxes, size),
-    };
-    let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
-    let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb));
-    let result = gray
-        .map_err(|e| e.to_string())
-        .and_then(|g| extractor.extract(&g, mask.as_ref(), 1).map_err(|e| e.to_string()))
-        .map(|features| (features, depth, depth_size, rgb));
+    let result = frame.and_then(|frame| {
+        let size = frame.rgb.dimensions();
+        let depth_size = (frame.depth.width as usize, frame.depth.height as usize);
+        let depth = frame.depth.to_metres();
+        let mask = match filter {
+            DynamicFilter::Box => box_mask(&boxes, size),
+            // The depth image is registered to the colour one (same size) in TUM layout; where
+            // it is not, there is no per-pixel object and the whole box is masked.
+            DynamicFilter::BoxDepth if depth_size == (size.0 as usize, size.1 as usize) => {
+                object_mask(&boxes, &depth, depth_size)
+            }
+            DynamicFilter::BoxDepth => box_mask(&boxes, size),
+        };
+        let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
+        let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb)).map_err(|e| e.to_string())?;
+        let features = extractor.extract(&gray, mask.as_ref(), 1).map_err(|e| e.to_string())?;
+        Ok((features, depth, depth_size, rgb))
+    });
     Prepared {
         index,
         timestamp,
@@ -353,19 +368,28 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     if args.sequential {
         for index in 0..count {
             let since = Instant::now();
-            let p = prepare(&sequence, &extractor, &source, args.dynamic_filter, keep_rgb, index);
+            let loaded = load_and_detect(&sequence, &source, index);
+            let p = extract(loaded, &extractor, args.dynamic_filter, keep_rgb);
             consume(p, since, &mut tracker, &mut poses);
         }
     } else {
+        // Three stages, each in its own thread: decode + detect, mask + ORB, track. The
+        // detector of frame i runs while frame i-1's features are extracted and frame i-2 is
+        // tracked; each stage waits only for what it needs.
+        let (loaded_tx, loaded_rx) = mpsc::sync_channel::<Loaded>(PREFETCH);
         let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
         std::thread::scope(|scope| {
             let (sequence, extractor, source, filter) = (&sequence, &extractor, &source, args.dynamic_filter);
             scope.spawn(move || {
                 for index in 0..count {
-                    if tx
-                        .send(prepare(sequence, extractor, source, filter, keep_rgb, index))
-                        .is_err()
-                    {
+                    if loaded_tx.send(load_and_detect(sequence, source, index)).is_err() {
+                        break; // the next stage stopped
+                    }
+                }
+            });
+            scope.spawn(move || {
+                for loaded in loaded_rx {
+                    if tx.send(extract(loaded, extractor, filter, keep_rgb)).is_err() {
                         break; // the tracker stopped
                     }
                 }
@@ -419,7 +443,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         wall_s: wall.elapsed().as_secs_f64(),
         sequential: args.sequential,
         detector: args.detector.clone(),
-        dynamic_filter: if source == BoxSource::None {
+        dynamic_filter: if source.is_none() {
             "none"
         } else {
             args.dynamic_filter.name()

@@ -1,19 +1,21 @@
-//! Where `gyslam run` gets its dynamic-object boxes (the detection slot of the pipeline) and
-//! how it turns them into a feature mask (`--dynamic-filter box`, GY-SLAM's method: no feature
+//! Where `gyslam run` gets its dynamic-object boxes (the detection slot of the pipeline:
+//! precomputed labels, or a YOLOv5-family network on every frame) and how it turns them into a
+//! feature mask (`--dynamic-filter box`, GY-SLAM's method: no feature
 //! is extracted inside a dynamic box, so none reaches pose estimation or the map).
 
 use std::path::{Path, PathBuf};
 
 use gy_dense::dynamic::{background_limits, on_object};
 use gy_detect::yolo_files::parse_detections;
+use gy_detect::{DetectOptions, Detector, YoloDetector};
 use gy_io::{DetectorSettings, TumSequence};
 use gy_orb::FeatureMask;
+use image::RgbImage;
 
 /// Where boxes come from. Which classes are dynamic and the confidence threshold come from the
 /// settings (`Detector.DynamicClasses`, default person and robot; `Detector.ConfThreshold`,
 /// default 0.25): a package is static unless carried, and a carried package lies inside its
 /// carrier's box, so leaving packages out loses nothing.
-#[derive(Debug, Clone, PartialEq)]
 pub enum BoxSource {
     None,
     /// Precomputed detections in `DIR/labels/<rgb stem>.txt` (YOLO format, optional confidence).
@@ -21,11 +23,25 @@ pub enum BoxSource {
         dir: PathBuf,
         select: DetectorSettings,
     },
+    /// A YOLOv5-family network (`gy:WEIGHTS`, or `MODEL:WEIGHTS` for another shipped model or
+    /// a model YAML) run on every frame.
+    Model {
+        detector: Box<YoloDetector>,
+        select: DetectorSettings,
+        /// One thread: the detector has its own core beside extraction and tracking (on two
+        /// cores, splitting its layers over a busy pool made it slower, docs/BENCHMARKS.md).
+        pool: rayon::ThreadPool,
+    },
 }
 
+/// The network input's longest side for `--detector MODEL:WEIGHTS` (640x480 frames become
+/// 320x256 after the letterbox): GY at this size fits beside the rest of a 30 FPS pipeline.
+pub const MODEL_IMGSZ: usize = 320;
+
 impl BoxSource {
-    /// From `--detector`: `none` or `labels` (the model-backed `gy` arrives with the shipped
-    /// weights and the detection thread).
+    /// From `--detector`: `none`, `labels`, or `MODEL:WEIGHTS.safetensors` (`gy:...`; nc 3:
+    /// person, robot, package). Plain `gy` would use the shipped trained model, which the
+    /// training issue has not produced yet.
     pub fn parse(spec: &str, sequence: &Path, select: &DetectorSettings) -> Result<BoxSource, String> {
         match spec {
             "none" => Ok(BoxSource::None),
@@ -33,40 +49,80 @@ impl BoxSource {
                 dir: sequence.join("labels"),
                 select: select.clone(),
             }),
-            other => Err(format!(
-                "--detector {other}: available are `none` and `labels` (the GY model needs the shipped weights, not built yet)"
-            )),
+            "gy" => Err(
+                "--detector gy: no trained GY model ships yet (the training issue); pass gy:WEIGHTS.safetensors (YOLOv5-named weights, nc 3), or labels"
+                    .to_string(),
+            ),
+            other => match other.split_once(':') {
+                Some((model, weights)) if !model.is_empty() && !weights.is_empty() => {
+                    let net = crate::commands::detect::network(model, Some(3), Path::new(weights))
+                        .map_err(|e| format!("--detector {other}: {e:#}"))?;
+                    Ok(BoxSource::Model {
+                        detector: Box::new(YoloDetector {
+                            net,
+                            options: DetectOptions {
+                                imgsz: MODEL_IMGSZ,
+                                conf: select.conf_threshold as f32,
+                                ..DetectOptions::default()
+                            },
+                        }),
+                        select: select.clone(),
+                        pool: rayon::ThreadPoolBuilder::new()
+                            .num_threads(1)
+                            .thread_name(|_| "detector".into())
+                            .build()
+                            .map_err(|e| format!("--detector {other}: cannot start its thread: {e}"))?,
+                    })
+                }
+                _ => Err(format!(
+                    "--detector {other}: available are `none`, `labels` and `gy:WEIGHTS.safetensors` (or MODEL:WEIGHTS)"
+                )),
+            },
         }
     }
 
-    /// The dynamic boxes of frame `index` in pixels (`x0 y0 x1 y1`), clipped to the image.
-    /// `Err` names the file (and line) at fault; a missing file is an error too.
-    pub fn boxes(&self, sequence: &TumSequence, index: usize, (w, h): (u32, u32)) -> Result<Vec<[f32; 4]>, String> {
-        let BoxSource::Labels { dir, select } = self else {
-            return Ok(Vec::new());
+    pub fn is_none(&self) -> bool {
+        matches!(self, BoxSource::None)
+    }
+
+    /// The dynamic boxes of frame `index` (colour image `rgb`) in pixels (`x0 y0 x1 y1`),
+    /// clipped to the image. `Err` names the file (and line) at fault; a missing labels file
+    /// is an error too.
+    pub fn boxes(&self, sequence: &TumSequence, index: usize, rgb: &RgbImage) -> Result<Vec<[f32; 4]>, String> {
+        let (fw, fh) = (rgb.width() as f64, rgb.height() as f64);
+        let clip = |b: [f64; 4]| {
+            [
+                b[0].clamp(0.0, fw) as f32,
+                b[1].clamp(0.0, fh) as f32,
+                b[2].clamp(0.0, fw) as f32,
+                b[3].clamp(0.0, fh) as f32,
+            ]
         };
-        let stem = sequence.frames[index]
-            .rgb
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or_default()
-            .to_string();
-        let path = dir.join(format!("{stem}.txt"));
-        let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let detections = parse_detections(&path, &text).map_err(|e| e.to_string())?;
-        let (fw, fh) = (w as f64, h as f64);
-        Ok(detections
-            .into_iter()
-            .filter(|d| select.dynamic_classes.contains(&d.class) && d.conf >= select.conf_threshold)
-            .map(|d| {
-                [
-                    (d.bbox.x1 * fw).clamp(0.0, fw) as f32,
-                    (d.bbox.y1 * fh).clamp(0.0, fh) as f32,
-                    (d.bbox.x2 * fw).clamp(0.0, fw) as f32,
-                    (d.bbox.y2 * fh).clamp(0.0, fh) as f32,
-                ]
-            })
-            .collect())
+        match self {
+            BoxSource::None => Ok(Vec::new()),
+            BoxSource::Model { detector, select, pool } => Ok(pool
+                .install(|| detector.detect(rgb))
+                .into_iter()
+                .filter(|d| select.dynamic_classes.contains(&d.class) && d.score as f64 >= select.conf_threshold)
+                .map(|d| clip(d.bbox.map(|v| v as f64)))
+                .collect()),
+            BoxSource::Labels { dir, select } => {
+                let stem = sequence.frames[index]
+                    .rgb
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or_default()
+                    .to_string();
+                let path = dir.join(format!("{stem}.txt"));
+                let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                let detections = parse_detections(&path, &text).map_err(|e| e.to_string())?;
+                Ok(detections
+                    .into_iter()
+                    .filter(|d| select.dynamic_classes.contains(&d.class) && d.conf >= select.conf_threshold)
+                    .map(|d| clip([d.bbox.x1 * fw, d.bbox.y1 * fh, d.bbox.x2 * fw, d.bbox.y2 * fh]))
+                    .collect())
+            }
+        }
     }
 }
 
