@@ -581,11 +581,15 @@ pub fn write_sequence(
     write_file(&out.join("instances.txt"), inst)?;
 
     let points = static_points(&world.scene, 0.019);
-    write_file(&out.join("scene_static.pcd"), pcd_binary(&points))?;
+    let mut cloud = gy_dense::PointCloud::colored();
+    for (p, c) in points {
+        cloud.push(p, c);
+    }
+    write_file(&out.join("scene_static.pcd"), gy_dense::pcd::pcd_bytes(&cloud))?;
     Ok(SequenceSummary {
         frames: config.frames,
         groundtruth_poses: n_gt,
-        static_points: points.len(),
+        static_points: cloud.len(),
     })
 }
 
@@ -642,25 +646,6 @@ pub fn static_points(scene: &Scene, spacing: f64) -> Vec<([f32; 3], [u8; 3])> {
         }
     }
     pts
-}
-
-/// A binary PCD (v0.7, fields x y z rgb as PCL writes them) of `points`.
-pub fn pcd_binary(points: &[([f32; 3], [u8; 3])]) -> Vec<u8> {
-    let mut out = format!(
-        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n",
-        n = points.len()
-    )
-    .into_bytes();
-    out.reserve(points.len() * 16);
-    for (p, c) in points {
-        for v in p {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-        // PCL packs rgb as the bytes of a float: 0x00RRGGBB.
-        let packed = ((c[0] as u32) << 16) | ((c[1] as u32) << 8) | c[2] as u32;
-        out.extend_from_slice(&packed.to_le_bytes());
-    }
-    out
 }
 
 /// The path under `out` of frame `i`'s file in `sub` with extension `ext`.
