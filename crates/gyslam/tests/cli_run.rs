@@ -10,6 +10,19 @@ fn gyslam(args: &[&str]) -> Output {
         .expect("gyslam runs")
 }
 
+/// `gyslam run --sequence SEQ --out OUT EXTRA...`.
+fn run_in(seq: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "run",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    gyslam(&args)
+}
+
 fn simulate(dir: &Path, camera: &str, frames: usize) {
     let r = gyslam(&[
         "sim",
@@ -65,13 +78,7 @@ fn a_static_sequence_is_tracked_to_under_a_centimetre() {
     let tmp = tempfile::tempdir().unwrap();
     let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
     simulate(&seq, "xyz", 120);
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let r = run_in(&seq, &out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let s = stats(&out);
     assert_eq!(s["frames"], 120);
@@ -108,14 +115,7 @@ fn sequential_runs_are_bit_reproducible() {
     let mut trajectories = Vec::new();
     for name in ["a", "b"] {
         let out = tmp.path().join(name);
-        let r = gyslam(&[
-            "run",
-            "--sequence",
-            seq.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--sequential",
-        ]);
+        let r = run_in(&seq, &out, &["--sequential"]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let files = ["trajectory.txt", "map/cloud.pcd", "map/octree.bt", "map/grid.pgm"];
         trajectories.push(files.map(|f| std::fs::read(out.join(f)).unwrap()));
@@ -142,13 +142,7 @@ fn bad_frames_are_skipped_or_lost_and_the_run_goes_on() {
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(640, 480)
         .save(seq.join(&depth[15]))
         .unwrap();
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let r = run_in(&seq, &out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(
@@ -205,13 +199,7 @@ fn icl_living_room_follows_open3d_to_within_five_centimetres() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let r = run_in(&seq, &out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(stats(&out)["lost"], 0);
     // Open3D's reconstruction is a peer's result, not ground truth (the file says so).
@@ -232,13 +220,7 @@ fn after_black_frames_tracking_relocalises_in_the_same_map() {
     for name in &rgb[70..85] {
         image::RgbImage::new(640, 480).save(seq.join(name)).unwrap();
     }
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let r = run_in(&seq, &out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let s = stats(&out);
     assert_eq!(s["maps"], 1, "{s}");
@@ -258,13 +240,7 @@ fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
     let wrong = settings.replace("RGBD.DepthMapFactor: 5000.0", "RGBD.DepthMapFactor: 1.0");
     assert_ne!(settings, wrong, "the settings name the depth factor");
     std::fs::write(seq.join("settings.yaml"), wrong).unwrap();
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let r = run_in(&seq, &out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(stderr.contains("DepthMapFactor"), "{stderr}");
@@ -297,16 +273,7 @@ fn boxes_from_labels_keep_walking_people_out_of_tracking() {
     simulate_walking(&seq, 240);
     let (plain, filtered) = (tmp.path().join("none"), tmp.path().join("labels"));
     for (out, detector) in [(&plain, "none"), (&filtered, "labels")] {
-        let r = gyslam(&[
-            "run",
-            "--sequence",
-            seq.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--detector",
-            detector,
-            "--sequential",
-        ]);
+        let r = run_in(&seq, out, &["--detector", detector, "--sequential"]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     }
     let s = stats(&filtered);
@@ -327,30 +294,14 @@ fn a_bad_labels_file_is_reported_and_the_frame_tracked_without_boxes() {
     let stem = Path::new(&rgb[7]).file_stem().unwrap().to_str().unwrap().to_string();
     let bad = seq.join("labels").join(format!("{stem}.txt"));
     std::fs::write(&bad, "0 0.5 0.5 0.2 0.2\n0 0.5 oops 0.2 0.2\n").unwrap();
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--detector",
-        "labels",
-    ]);
+    let r = run_in(&seq, &out, &["--detector", "labels"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(stderr.contains(&format!("{stem}.txt:2")), "{stderr}");
     let s = stats(&out);
     assert_eq!(s["detection_failures"], 1, "{s}");
     assert_eq!(s["tracked"], 20, "{s}");
-    let r = gyslam(&[
-        "run",
-        "--sequence",
-        seq.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--detector",
-        "yolo9000",
-    ]);
+    let r = run_in(&seq, &out, &["--detector", "yolo9000"]);
     assert_eq!(r.status.code(), Some(2));
 }
 
@@ -389,15 +340,7 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
     }
     // Plain `gy` (no trained model ships yet), missing weights and a bad model name: bad input.
     for bad in ["gy", "gy:/no/such.safetensors", "nomodel:x.safetensors", "gy:"] {
-        let r = gyslam(&[
-            "run",
-            "--sequence",
-            seq.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--detector",
-            bad,
-        ]);
+        let r = run_in(&seq, &out, &["--detector", bad]);
         assert_eq!(
             r.status.code(),
             Some(2),
