@@ -308,7 +308,7 @@ pub struct BenchSlamArgs {
     /// Runs per sequence and mode (the paper: 10).
     #[arg(long, default_value_t = 10, value_name = "N")]
     pub runs: usize,
-    /// Comma-separated: none (plain RGB-D SLAM), box (GY-SLAM's filter), box-depth.
+    /// Comma-separated: none (plain RGB-D SLAM), box (GY-SLAM's filter), box-depth, box-still.
     #[arg(long, default_value = "none,box,box-depth")]
     pub modes: String,
     /// Report folder: report.md, table7_ate.csv, table8_rpe_trans.csv, table9_rpe_rot.csv,

@@ -349,3 +349,50 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
         );
     }
 }
+
+#[test]
+fn box_still_unmasks_people_who_sit_still_and_keeps_walkers_masked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut share = Vec::new();
+    for agents in ["sitting", "walking"] {
+        let (seq, out) = (tmp.path().join(agents), tmp.path().join(format!("{agents}_out")));
+        let r = gyslam(&[
+            "sim",
+            "--camera",
+            "static",
+            "--agents",
+            agents,
+            "--frames",
+            "60",
+            "--seed",
+            "1",
+            "--out",
+            seq.to_str().unwrap(),
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let r = run_in(
+            &seq,
+            &out,
+            &[
+                "--detector",
+                "labels",
+                "--dynamic-filter",
+                "box-still",
+                "--sequential",
+                "--no-dense",
+            ],
+        );
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let s = stats(&out);
+        assert_eq!(s["dynamic_filter"], "box-still");
+        let checked = s["boxes_checked"].as_u64().unwrap();
+        assert!(checked > 20, "{s}");
+        share.push(s["boxes_still"].as_u64().unwrap() as f64 / checked as f64);
+    }
+    assert!(
+        share[0] > 0.5 && share[1] < 0.2,
+        "still share: sitting {}, walking {}",
+        share[0],
+        share[1]
+    );
+}

@@ -24,6 +24,7 @@ enum Mode {
     None,
     Box,
     BoxDepth,
+    BoxStill,
 }
 
 impl Mode {
@@ -32,8 +33,9 @@ impl Mode {
             "none" => Ok(Mode::None),
             "box" => Ok(Mode::Box),
             "box-depth" => Ok(Mode::BoxDepth),
+            "box-still" => Ok(Mode::BoxStill),
             other => Err(BadInput(format!(
-                "--modes: unknown mode `{other}` (none, box, box-depth)"
+                "--modes: unknown mode `{other}` (none, box, box-depth, box-still)"
             ))),
         }
     }
@@ -43,6 +45,7 @@ impl Mode {
             Mode::None => "none",
             Mode::Box => "box",
             Mode::BoxDepth => "box-depth",
+            Mode::BoxStill => "box-still",
         }
     }
 }
@@ -111,10 +114,10 @@ pub fn run(args: BenchSlamArgs) -> Result<()> {
                     viewer: false,
                     max_frames: args.max_frames,
                     no_local_ba: false,
-                    dynamic_filter: if mode == Mode::BoxDepth {
-                        DynamicFilter::BoxDepth
-                    } else {
-                        DynamicFilter::Box
+                    dynamic_filter: match mode {
+                        Mode::BoxDepth => DynamicFilter::BoxDepth,
+                        Mode::BoxStill => DynamicFilter::BoxStill,
+                        Mode::None | Mode::Box => DynamicFilter::Box,
                     },
                     dense: Default::default(),
                 };

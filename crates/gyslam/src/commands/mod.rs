@@ -12,6 +12,7 @@ pub mod orb;
 pub mod run;
 pub mod run_dense;
 pub mod run_detections;
+pub mod run_still;
 pub mod sim;
 
 use std::path::{Path, PathBuf};

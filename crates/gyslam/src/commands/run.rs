@@ -16,9 +16,11 @@ use serde::Serialize;
 
 use super::run_dense;
 use super::run_detections::{box_mask, object_mask, BoxSource, DynamicFilter};
+use super::run_still::{moving_boxes, StillBoxes};
 use crate::cli::RunArgs;
 use crate::exit::BadInput;
 use gy_dense::{DenseMapper, KeyframeInput};
+use std::sync::{Arc, Mutex};
 
 /// Frames decoded and extracted ahead of the tracker.
 const PREFETCH: usize = 4;
@@ -123,7 +125,13 @@ fn load_and_detect(sequence: &TumSequence, source: &BoxSource, index: usize) -> 
 }
 
 /// The second stage: the feature mask from the boxes, and ORB extraction.
-fn extract(loaded: Loaded, extractor: &OrbExtractor, filter: DynamicFilter, keep_rgb: bool) -> Prepared {
+fn extract(
+    loaded: Loaded,
+    extractor: &OrbExtractor,
+    filter: DynamicFilter,
+    keep_rgb: bool,
+    still: &Mutex<Vec<[f32; 4]>>,
+) -> Prepared {
     let Loaded {
         index,
         timestamp,
@@ -146,6 +154,10 @@ fn extract(loaded: Loaded, extractor: &OrbExtractor, filter: DynamicFilter, keep
                 object_mask(&boxes, &depth, depth_size)
             }
             DynamicFilter::BoxDepth => box_mask(&boxes, size),
+            DynamicFilter::BoxStill => {
+                let still = still.lock().unwrap_or_else(|p| p.into_inner());
+                box_mask(&moving_boxes(&boxes, &still), size)
+            }
         };
         let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
         let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb)).map_err(|e| e.to_string())?;
@@ -227,6 +239,9 @@ pub struct Stats {
     /// Frames the detector gave no boxes for (tracked without them).
     detection_failures: usize,
     frames_with_boxes: usize,
+    /// `box-still`: boxes checked against an earlier frame, and those found still (unmasked).
+    boxes_checked: usize,
+    boxes_still: usize,
     /// The dense mapping thread (absent with --no-dense).
     dense: Option<gy_dense::DenseStats>,
 }
@@ -297,6 +312,9 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     let (mut detection_failures, mut frames_with_boxes) = (0, 0);
     let mut implausible_depth = 0;
     let depth_factor = settings.depth_map_factor;
+    let mut still = StillBoxes::new(tracker.rig.camera);
+    let still_boxes = Arc::clone(&still.latest);
+    let check_still = args.dynamic_filter == DynamicFilter::BoxStill && !source.is_none();
     let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
         load_ms.push(p.load_ms);
         detect_ms.push(p.detect_ms);
@@ -335,6 +353,9 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 frame.boxes = p.boxes.clone();
                 let outcome = tracker.track(frame);
                 track_ms.push(ms(start));
+                if check_still {
+                    still.observe(outcome.pose, &depth, (w, h), &p.boxes);
+                }
                 if let (Some(mapper), Some(id), Some(pose), Some(rgb)) =
                     (dense.as_mut(), outcome.new_keyframe, outcome.pose, rgb)
                 {
@@ -369,7 +390,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         for index in 0..count {
             let since = Instant::now();
             let loaded = load_and_detect(&sequence, &source, index);
-            let p = extract(loaded, &extractor, args.dynamic_filter, keep_rgb);
+            let p = extract(loaded, &extractor, args.dynamic_filter, keep_rgb, &still_boxes);
             consume(p, since, &mut tracker, &mut poses);
         }
     } else {
@@ -380,6 +401,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
         std::thread::scope(|scope| {
             let (sequence, extractor, source, filter) = (&sequence, &extractor, &source, args.dynamic_filter);
+            let still_boxes = &still_boxes;
             scope.spawn(move || {
                 for index in 0..count {
                     if loaded_tx.send(load_and_detect(sequence, source, index)).is_err() {
@@ -389,7 +411,10 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             });
             scope.spawn(move || {
                 for loaded in loaded_rx {
-                    if tx.send(extract(loaded, extractor, filter, keep_rgb)).is_err() {
+                    if tx
+                        .send(extract(loaded, extractor, filter, keep_rgb, still_boxes))
+                        .is_err()
+                    {
                         break; // the tracker stopped
                     }
                 }
@@ -402,6 +427,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         });
     }
     bar.finish_and_clear();
+    let (boxes_checked, boxes_still) = (still.checked, still.found_still);
     // Local mapping finishes its queue before the outputs are written.
     let mapping = tracker.finish();
     write_outputs(&args.out, &tracker, &poses)?;
@@ -450,6 +476,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         },
         detection_failures,
         frames_with_boxes,
+        boxes_checked,
+        boxes_still,
         dense: dense_stats,
     };
     let path = args.out.join("stats.json");

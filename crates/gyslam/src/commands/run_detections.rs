@@ -146,6 +146,9 @@ pub enum DynamicFilter {
     /// Inside a box, only the object is dropped: features clearly behind its depth (the
     /// background seen around a person) are kept.
     BoxDepth,
+    /// As `box`, but boxes whose content has not moved (checked by geometry against an earlier
+    /// frame) are not masked: a person sitting still helps tracking.
+    BoxStill,
 }
 
 impl DynamicFilter {
@@ -153,6 +156,7 @@ impl DynamicFilter {
         match self {
             DynamicFilter::Box => "box",
             DynamicFilter::BoxDepth => "box-depth",
+            DynamicFilter::BoxStill => "box-still",
         }
     }
 }
