@@ -363,7 +363,7 @@ fn box_still_unmasks_people_who_sit_still_and_keeps_walkers_masked() {
             "--agents",
             agents,
             "--frames",
-            "60",
+            "100",
             "--seed",
             "1",
             "--out",
@@ -389,8 +389,10 @@ fn box_still_unmasks_people_who_sit_still_and_keeps_walkers_masked() {
         assert!(checked > 20, "{s}");
         share.push(s["boxes_still"].as_u64().unwrap() as f64 / checked as f64);
     }
+    // A box is unmasked after 10 + 30 tracked frames of stillness: at most 2/3 of the checks
+    // of 100 frames, fewer as seated people fidget.
     assert!(
-        share[0] > 0.5 && share[1] < 0.2,
+        share[0] > 0.25 && share[1] < 0.05,
         "still share: sitting {}, walking {}",
         share[0],
         share[1]

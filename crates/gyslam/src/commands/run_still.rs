@@ -2,8 +2,9 @@
 //! moved. GY-SLAM drops every feature in a person's box, so scenes of sitting people starve;
 //! here each tracked frame's boxes are checked by geometry: the box's depth readings, moved
 //! into the frame `LAG` frames earlier with the two tracked poses, must agree with that frame's
-//! depth. A box that agrees (a person sitting still, a parked robot) is left unmasked in the
-//! next frames (matched by overlap), so its features help tracking; a box that moved is masked.
+//! depth. A box that has agreed [`STILL_CHECKS`] times in a row (a person sitting still, a
+//! parked robot) is left unmasked in the next frames (matched by overlap), so its features help
+//! tracking; a box that moved is masked again at once.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -22,6 +23,9 @@ const STILL_SHARE: f64 = 0.85;
 const MIN_READINGS: usize = 40;
 /// Boxes of consecutive frames are the same object above this overlap.
 const SAME_BOX_IOU: f32 = 0.5;
+/// A box is left unmasked only after this many consecutive still checks (one moving check
+/// starts the count again): a person who sits still for a moment is not yet scenery.
+pub const STILL_CHECKS: usize = 30;
 
 /// One tracked frame: its world-to-camera pose and depth.
 struct Past {
@@ -39,6 +43,9 @@ pub struct StillBoxes {
     /// Boxes checked, and found still.
     pub checked: usize,
     pub found_still: usize,
+    /// The latest frame's boxes with their runs of consecutive still checks.
+    tracks: Vec<([f32; 4], usize)>,
+    required: usize,
 }
 
 impl StillBoxes {
@@ -49,6 +56,8 @@ impl StillBoxes {
             latest: Arc::new(Mutex::new(Vec::new())),
             checked: 0,
             found_still: 0,
+            tracks: Vec::new(),
+            required: STILL_CHECKS,
         }
     }
 
@@ -57,18 +66,38 @@ impl StillBoxes {
     pub fn observe(&mut self, pose: Option<Se3>, depth: &[f32], (width, height): (usize, usize), boxes: &[[f32; 4]]) {
         let Some(pose) = pose else {
             self.history.clear();
+            self.tracks.clear();
             self.set(Vec::new());
             return;
         };
         if self.history.len() >= LAG {
             let old = &self.history[0];
-            let still: Vec<[f32; 4]> = boxes
+            let tracks: Vec<([f32; 4], usize)> = boxes
                 .iter()
-                .copied()
-                .filter(|b| self.is_still(b, &pose, depth, width, old))
+                .map(|b| {
+                    let before = self
+                        .tracks
+                        .iter()
+                        .filter(|(t, _)| iou(b, t) > SAME_BOX_IOU)
+                        .map(|&(_, run)| run)
+                        .max()
+                        .unwrap_or(0);
+                    let run = if self.is_still(b, &pose, depth, width, old) {
+                        before + 1
+                    } else {
+                        0
+                    };
+                    (*b, run)
+                })
+                .collect();
+            let still: Vec<[f32; 4]> = tracks
+                .iter()
+                .filter(|(_, run)| *run >= self.required)
+                .map(|(b, _)| *b)
                 .collect();
             self.checked += boxes.len();
             self.found_still += still.len();
+            self.tracks = tracks;
             self.set(still);
         }
         self.history.push_back(Past {
@@ -188,7 +217,7 @@ mod tests {
         let boxes = [[15.0, 0.0, 40.0, 60.0]];
         for (shift_per_frame, expect_still) in [(0.0, true), (0.02, false)] {
             let mut s = StillBoxes::new(camera());
-            for i in 0..=LAG {
+            for i in 0..LAG + STILL_CHECKS {
                 let cam = 0.01 * i as f64;
                 let d = depth(cam, shift_per_frame * i as f64);
                 s.observe(Some(pose(cam)), &d, (80, 60), &boxes);
