@@ -9,6 +9,7 @@
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 
+use gy_detect::detector::iou;
 use gy_geom::{PinholeCamera, Se3};
 use nalgebra::Point3;
 
@@ -158,18 +159,6 @@ pub fn moving_boxes(boxes: &[[f32; 4]], still: &[[f32; 4]]) -> Vec<[f32; 4]> {
         .copied()
         .filter(|b| !still.iter().any(|s| iou(b, s) > SAME_BOX_IOU))
         .collect()
-}
-
-fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
 }
 
 #[cfg(test)]
