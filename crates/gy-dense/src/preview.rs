@@ -13,6 +13,8 @@ use crate::grid::{OccupancyGrid, FREE, OCCUPIED};
 
 /// Previews are at most this many pixels on their longer side.
 const MAX_SIDE: usize = 1600;
+/// The cloud preview aims at this many pixels on its longer side.
+const TOP_SIDE: usize = 1000;
 
 /// The grid, each cell a square of pixels (north up: the grid's +y), keyframe centres in blue.
 pub fn grid_image(grid: &OccupancyGrid, keyframe_centres: &[[f64; 3]]) -> RgbImage {
@@ -46,8 +48,10 @@ pub fn grid_image(grid: &OccupancyGrid, keyframe_centres: &[[f64; 3]]) -> RgbIma
 }
 
 /// The cloud from above in the floor frame: per pixel the colour of the highest point below
-/// `max_height` (m above the floor); `pixel` metres per pixel, coarsened to fit the size cap.
-pub fn cloud_top_image(cloud: &PointCloud, floor: &FloorFrame, max_height: f64, pixel: f64) -> RgbImage {
+/// `max_height` (m above the floor). Each point covers a square of `point_size` metres (the
+/// cloud's voxel leaf, so surfaces look closed); the image is about 1000 pixels on its longer
+/// side (no finer than 5 mm a pixel).
+pub fn cloud_top_image(cloud: &PointCloud, floor: &FloorFrame, max_height: f64, point_size: f64) -> RgbImage {
     let projected: Vec<(f64, f64, f64, usize)> = cloud
         .points
         .iter()
@@ -69,18 +73,28 @@ pub fn cloud_top_image(cloud: &PointCloud, floor: &FloorFrame, max_height: f64, 
         hi = [hi[0].max(x), hi[1].max(y)];
     }
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    let pixel = pixel.max(extent / MAX_SIDE as f64).max(1e-6);
+    let pixel = (extent / TOP_SIDE as f64)
+        .clamp(0.005, f64::MAX)
+        .max(extent / MAX_SIDE as f64);
+    let half = ((point_size / pixel / 2.0).floor() as i64).max(0);
     let w = ((hi[0] - lo[0]) / pixel) as usize + 1;
     let h = ((hi[1] - lo[1]) / pixel) as usize + 1;
     let mut img = RgbImage::from_pixel(w as u32, h as u32, Rgb([40, 40, 40]));
     let mut top = vec![f64::NEG_INFINITY; w * h];
     for (x, y, height, i) in projected {
-        let col = ((x - lo[0]) / pixel) as usize;
-        let row = h - 1 - ((y - lo[1]) / pixel) as usize;
-        let k = row * w + col;
-        if height > top[k] {
-            top[k] = height;
-            img.put_pixel(col as u32, row as u32, Rgb(cloud.color(i)));
+        let col = ((x - lo[0]) / pixel) as i64;
+        let row = (h - 1) as i64 - ((y - lo[1]) / pixel) as i64;
+        for r in row - half..=row + half {
+            for c in col - half..=col + half {
+                if r < 0 || c < 0 || r >= h as i64 || c >= w as i64 {
+                    continue;
+                }
+                let k = r as usize * w + c as usize;
+                if height > top[k] {
+                    top[k] = height;
+                    img.put_pixel(c as u32, r as u32, Rgb(cloud.color(i)));
+                }
+            }
         }
     }
     img
@@ -133,9 +147,14 @@ mod tests {
         cloud.push([0.0, 0.0, 0.2], [0, 255, 0]);
         cloud.push([1.0, 1.0, 3.0], [0, 0, 255]); // above the cut: not drawn
         cloud.push([1.0, 0.5, 0.0], [9, 9, 9]);
-        let img = cloud_top_image(&cloud, &floor, 1.0, 0.1);
-        assert_eq!((img.width(), img.height()), (11, 6));
-        assert_eq!(img.get_pixel(0, 5).0, [255, 0, 0], "the highest point wins");
-        assert_eq!(img.get_pixel(10, 0).0, [9, 9, 9]);
+        // Extent 1 m: 1 mm pixels would do for 1000 px, but pixels are at least 5 mm.
+        let img = cloud_top_image(&cloud, &floor, 1.0, 0.0);
+        assert_eq!((img.width(), img.height()), (201, 101));
+        assert_eq!(img.get_pixel(0, 100).0, [255, 0, 0], "the highest point wins");
+        assert_eq!(img.get_pixel(200, 0).0, [9, 9, 9]);
+        assert_eq!(img.get_pixel(1, 99).0, [40, 40, 40], "points of no size cover one pixel");
+        // Points of 1.1 cm cover 3 x 3 pixels of 5 mm.
+        let img = cloud_top_image(&cloud, &floor, 1.0, 0.011);
+        assert_eq!(img.get_pixel(1, 99).0, [255, 0, 0]);
     }
 }

@@ -112,7 +112,12 @@ pub fn write_map(out: &Path, result: &DenseResult, options: &DenseOptions) -> Re
     if let Some(grid) = &result.grid {
         grid.write_map_server(&dir, "grid")?;
         write_png(&grid_image(grid, &result.keyframe_centres), &dir.join("grid.png"))?;
-        let top = cloud_top_image(&result.cloud, &grid.floor, options.grid.max_height, 0.01);
+        let top = cloud_top_image(
+            &result.cloud,
+            &grid.floor,
+            options.grid.max_height,
+            options.cloud_leaf as f64,
+        );
         write_png(&top, &dir.join("cloud_top.png"))?;
     }
     Ok(dir)
