@@ -277,7 +277,7 @@ pub enum BenchCommand {
     /// PCL's and OctoMap's tools.
     Dense(BenchDenseArgs),
     /// The paper's comparison tables (7, 8, 9, 12) on a suite of sequences: every sequence run
-    /// N times in each mode (none, box, box-depth), ATE and RPE as evo computes them.
+    /// N times in each mode (none, box, box-depth, box-still), ATE and RPE as evo computes them.
     Slam(BenchSlamArgs),
     /// Time one forward pass of a detector (random weights) on a WxH input.
     Detect {
@@ -597,8 +597,9 @@ pub struct RunArgs {
     /// only).
     #[arg(long)]
     pub no_local_ba: bool,
-    /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method) or only
-    /// those on the object, keeping the background behind it (`box-depth`).
+    /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method), only
+    /// those on the object, keeping the background behind it (`box-depth`), or every feature in
+    /// boxes whose content moves, keeping still ones (`box-still`).
     #[arg(long, value_enum, default_value = "box")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
     #[command(flatten)]
