@@ -152,7 +152,11 @@ mod tests {
         assert_eq!((img.width(), img.height()), (201, 101));
         assert_eq!(img.get_pixel(0, 100).0, [255, 0, 0], "the highest point wins");
         assert_eq!(img.get_pixel(200, 0).0, [9, 9, 9]);
-        assert_eq!(img.get_pixel(1, 99).0, [40, 40, 40], "points of no size cover one pixel");
+        assert_eq!(
+            img.get_pixel(1, 99).0,
+            [40, 40, 40],
+            "points of no size cover one pixel"
+        );
         // Points of 1.1 cm cover 3 x 3 pixels of 5 mm.
         let img = cloud_top_image(&cloud, &floor, 1.0, 0.011);
         assert_eq!(img.get_pixel(1, 99).0, [255, 0, 0]);
