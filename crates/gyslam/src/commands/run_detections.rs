@@ -101,7 +101,12 @@ impl BoxSource {
         match self {
             BoxSource::None => Ok(Vec::new()),
             BoxSource::Model { detector, select, pool } => Ok(pool
-                .install(|| detector.detect(rgb))
+                .install(|| {
+                    // A failing network must not end the run: the frame goes on without boxes
+                    // and is counted as a detection failure.
+                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| detector.detect(rgb)))
+                        .map_err(|_| format!("frame {index}: the detector failed"))
+                })?
                 .into_iter()
                 .filter(|d| select.dynamic_classes.contains(&d.class) && d.score as f64 >= select.conf_threshold)
                 .map(|d| clip(d.bbox.map(|v| v as f64)))
