@@ -9,14 +9,25 @@ pub const OBJECT_DEPTH: f32 = 0.5;
 /// The object's depth in box `b` (`x0 y0 x1 y1`, pixels): the median of the nearest third of
 /// its valid readings (sampled every other pixel), or `None` with fewer than 10 of them.
 pub fn object_depth(b: &[f32; 4], depth: &[f32], width: usize, height: usize) -> Option<f32> {
+    object_depth_outside(b, &[], depth, width, height)
+}
+
+/// [`object_depth`] over the readings of `b` that lie in none of the boxes `exclude`.
+fn object_depth_outside(b: &[f32; 4], exclude: &[[f32; 4]], depth: &[f32], width: usize, height: usize) -> Option<f32> {
     let (x0, y0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
     let (x1, y1) = (
         (b[2].max(0.0) as usize).min(width),
         (b[3].max(0.0) as usize).min(height),
     );
+    let excluded = |x: usize, y: usize| {
+        let (x, y) = (x as f32, y as f32);
+        exclude.iter().any(|o| x >= o[0] && x < o[2] && y >= o[1] && y < o[3])
+    };
     let mut values: Vec<f32> = (y0..y1)
         .step_by(2)
-        .flat_map(|y| (x0..x1).step_by(2).map(move |x| depth[y * width + x]))
+        .flat_map(|y| (x0..x1).step_by(2).map(move |x| (x, y)))
+        .filter(|&(x, y)| !excluded(x, y))
+        .map(|(x, y)| depth[y * width + x])
         .filter(|d| d.is_finite() && *d > 0.0)
         .collect();
     if values.len() < 10 {
@@ -43,24 +54,11 @@ pub fn background_limits(boxes: &[[f32; 4]], depth: &[f32], width: usize, height
                 .filter(|&(j, o)| j != i && o[0] < b[2] && b[0] < o[2] && o[1] < b[3] && b[1] < o[3])
                 .map(|(_, o)| *o)
                 .collect();
-            let own = (!overlapping.is_empty())
-                .then(|| {
-                    let masked: Vec<f32> = (0..depth.len())
-                        .map(|k| {
-                            let (x, y) = ((k % width) as f32, (k / width) as f32);
-                            let other = overlapping
-                                .iter()
-                                .any(|o| x >= o[0] && x < o[2] && y >= o[1] && y < o[3]);
-                            if other {
-                                0.0
-                            } else {
-                                depth[k]
-                            }
-                        })
-                        .collect();
-                    object_depth(b, &masked, width, height)
-                })
-                .flatten();
+            let own = if overlapping.is_empty() {
+                None
+            } else {
+                object_depth_outside(b, &overlapping, depth, width, height)
+            };
             own.or_else(|| object_depth(b, depth, width, height))
                 .map(|d| d + OBJECT_DEPTH)
         })
