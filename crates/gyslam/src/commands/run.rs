@@ -159,8 +159,10 @@ fn extract(
                 box_mask(&moving_boxes(&boxes, &still), size)
             }
         };
-        let rgb = keep_rgb.then(|| frame.rgb.as_raw().clone());
-        let gray = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(frame.rgb)).map_err(|e| e.to_string())?;
+        let colour = image::DynamicImage::ImageRgb8(frame.rgb);
+        let gray = GrayImage::from_dynamic(&colour).map_err(|e| e.to_string())?;
+        // The colour buffer moves on to the dense mapper (no copy: it already is RGB8).
+        let rgb = keep_rgb.then(|| colour.into_rgb8().into_raw());
         let features = extractor.extract(&gray, mask.as_ref(), 1).map_err(|e| e.to_string())?;
         Ok((features, depth, depth_size, rgb))
     });
