@@ -188,19 +188,17 @@ impl DenseMap {
             depth: &kf.depth,
             boxes: &kf.boxes,
         };
-        let (raw, dynamic) = back_project(&image, &self.camera, &self.options.back_projection);
+        let KeyframeClouds {
+            raw,
+            dynamic,
+            points_after_sor,
+            cloud,
+            scan,
+            ..
+        } = keyframe_clouds(&image, &self.camera, &self.options);
         self.stats.dynamic_pixels += dynamic;
         self.stats.points_back_projected += raw.len();
-        // Both filters only fail on an empty cloud (or bad parameters): keep what there is.
-        let cleaned = match self.options.sor {
-            Some((k, s)) if raw.len() > k => statistical_outlier_removal(&raw, k, s).unwrap_or(raw),
-            _ => raw,
-        };
-        self.stats.points_after_sor += cleaned.len();
-        let leaf = self.options.cloud_leaf;
-        let cloud = voxel_grid(&cleaned, [leaf; 3]).unwrap_or(cleaned);
-        let res = self.options.octree_resolution as f32;
-        let scan = voxel_grid(&cloud, [res; 3]).map(|c| c.points).unwrap_or_default();
+        self.stats.points_after_sor += points_after_sor;
         self.stats.points_local += cloud.len();
         if self.tree_map != Some(kf.map) {
             // A new SLAM map has a new world frame: the live octree starts over.
@@ -353,7 +351,51 @@ impl DenseMap {
     }
 }
 
-fn world_scan(scan: &[[f32; 3]], camera_to_world: &Se3) -> (Vec<[f32; 3]>, [f32; 3]) {
+/// One keyframe through the thread's per-keyframe stages.
+pub struct KeyframeClouds {
+    /// The back-projection (camera frame), before any filter.
+    pub raw: PointCloud,
+    /// Pixels dropped as dynamic.
+    pub dynamic: usize,
+    pub points_after_sor: usize,
+    /// The local cloud: statistical filter, then the cloud's voxel grid.
+    pub cloud: PointCloud,
+    /// The local cloud at octree resolution: what the rays are cast to.
+    pub scan: Vec<[f32; 3]>,
+    /// Stage times (ms): back-projection, statistical filter, both voxel grids.
+    pub ms: [f64; 3],
+}
+
+/// Back-project a keyframe, filter it and down-sample it as the mapping thread does.
+pub fn keyframe_clouds(image: &KeyframeImage, camera: &PinholeCamera, options: &DenseOptions) -> KeyframeClouds {
+    let start = Instant::now();
+    let (raw, dynamic) = back_project(image, camera, &options.back_projection);
+    let t_back_project = start.elapsed();
+    // Both filters only fail on an empty cloud (or bad parameters): keep what there is.
+    let sor = match options.sor {
+        Some((k, s)) if raw.len() > k => statistical_outlier_removal(&raw, k, s).ok(),
+        _ => None,
+    };
+    let cleaned = sor.as_ref().unwrap_or(&raw);
+    let t_sor = start.elapsed();
+    let leaf = options.cloud_leaf;
+    let cloud = voxel_grid(cleaned, [leaf; 3]).unwrap_or_else(|_| cleaned.clone());
+    let res = options.octree_resolution as f32;
+    let scan = voxel_grid(&cloud, [res; 3]).map(|c| c.points).unwrap_or_default();
+    let t_voxel = start.elapsed();
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    KeyframeClouds {
+        points_after_sor: cleaned.len(),
+        dynamic,
+        cloud,
+        scan,
+        ms: [ms(t_back_project), ms(t_sor - t_back_project), ms(t_voxel - t_sor)],
+        raw,
+    }
+}
+
+/// A camera-frame scan moved into the world, and the camera centre its rays start from.
+pub fn world_scan(scan: &[[f32; 3]], camera_to_world: &Se3) -> (Vec<[f32; 3]>, [f32; 3]) {
     let points = scan
         .iter()
         .map(|p| crate::cloud::transform(camera_to_world, p))

@@ -8,8 +8,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use gy_dense::backproject::{back_project, BackProjection, KeyframeImage};
-use gy_dense::{statistical_outlier_removal, voxel_grid, OcTree};
+use gy_dense::backproject::{BackProjection, KeyframeImage};
+use gy_dense::mapper::{keyframe_clouds, world_scan};
+use gy_dense::{DenseOptions, OcTree};
 use gy_io::{SequenceOptions, TumSequence};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -59,9 +60,15 @@ pub fn run(args: BenchDenseArgs) -> Result<()> {
         return Err(BadInput(format!("{}: no groundtruth.txt", args.sequence.display())).into());
     };
     let th_depth = settings.bf * settings.th_depth / settings.camera.fx;
-    let options = BackProjection {
-        max_depth: th_depth as f32,
-        ..BackProjection::default()
+    // The mapping thread's own options and stages (`gy_dense::mapper::keyframe_clouds`).
+    let options = DenseOptions {
+        back_projection: BackProjection {
+            max_depth: th_depth as f32,
+            ..BackProjection::default()
+        },
+        cloud_leaf: args.leaf,
+        octree_resolution: args.octree_res,
+        ..DenseOptions::default()
     };
     let res = args.octree_res;
     let indices: Vec<usize> = (0..sequence.len())
@@ -96,28 +103,28 @@ pub fn run(args: BenchDenseArgs) -> Result<()> {
             depth: &depth,
             boxes: &[],
         };
+        let clouds = keyframe_clouds(&image, &settings.camera, &options);
         let start = Instant::now();
-        let (raw, _) = back_project(&image, &settings.camera, &options);
-        let t_bp = start.elapsed();
-        let sor = statistical_outlier_removal(&raw, 50, 1.0).with_context(|| format!("frame {i}"))?;
-        let t_sor = start.elapsed();
-        let local = voxel_grid(&sor, [args.leaf; 3]).with_context(|| format!("frame {i}"))?;
-        let scan = voxel_grid(&local, [res as f32; 3])?.points;
-        let t_voxel = start.elapsed();
-        let world: Vec<[f32; 3]> = scan.iter().map(|p| gy_dense::cloud::transform(&pose, p)).collect();
-        let c = pose.translation.vector;
-        let origin = [c.x as f32, c.y as f32, c.z as f32];
+        let (world, origin) = world_scan(&clouds.scan, &pose);
         tree.insert_point_cloud(&world, origin, -1.0);
-        let t_all = start.elapsed();
-        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-        t[0].push(ms(t_bp));
-        t[1].push(ms(t_sor - t_bp));
-        t[2].push(ms(t_voxel - t_sor));
-        t[3].push(ms(t_all - t_voxel));
-        t[4].push(ms(t_all));
-        for (v, c) in n.iter_mut().zip([raw.len(), sor.len(), local.len(), scan.len()]) {
+        let t_octree = start.elapsed().as_secs_f64() * 1e3;
+        let [t_bp, t_sor, t_voxel] = clouds.ms;
+        for (v, x) in t
+            .iter_mut()
+            .zip([t_bp, t_sor, t_voxel, t_octree, t_bp + t_sor + t_voxel + t_octree])
+        {
+            v.push(x);
+        }
+        let counts = [
+            clouds.raw.len(),
+            clouds.points_after_sor,
+            clouds.cloud.len(),
+            clouds.scan.len(),
+        ];
+        for (v, c) in n.iter_mut().zip(counts) {
             v.push(c);
         }
+        let raw = clouds.raw;
         if let Some(dir) = &args.out {
             gy_dense::write_pcd(dir.join(format!("raw_{k:03}.pcd")), &raw)?;
         }
