@@ -14,7 +14,7 @@ use gy_eval::{Alignment, ApeOptions, EvalResult, PoseRelation, RpeOptions};
 use gy_io::{StampOrder, Trajectory};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::run::{run_sequence, MsPerFrame};
+use super::run::{median, run_sequence, MsPerFrame};
 use super::run_detections::DynamicFilter;
 use crate::cli::{BenchSlamArgs, RunArgs};
 use crate::exit::BadInput;
@@ -224,21 +224,9 @@ fn ate(reference: &Trajectory, estimate: &Trajectory) -> Result<(EvalResult, &'s
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 fn med(cell: &Cell, f: impl Fn(&RunResult) -> f64) -> f64 {
-    median(cell.runs.iter().map(f).collect())
+    let mut values: Vec<f64> = cell.runs.iter().map(f).collect();
+    median(&mut values)
 }
 
 /// Improvement of `value` over the baseline, in percent (positive: better).
