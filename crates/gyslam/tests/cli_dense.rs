@@ -41,7 +41,8 @@ fn simulate_walking(dir: &Path, frames: usize) {
     ]));
 }
 
-fn run(seq: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+/// `gyslam run --sequence SEQ --out OUT --sequential EXTRA...`.
+fn run_output(seq: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "run",
         "--sequence",
@@ -51,7 +52,12 @@ fn run(seq: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
         "--sequential",
     ];
     args.extend_from_slice(extra);
-    ok(&gyslam(&args));
+    gyslam(&args)
+}
+
+/// A successful run's stats.json.
+fn run(seq: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    ok(&run_output(seq, out, extra));
     serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap()
 }
 
@@ -201,15 +207,7 @@ fn no_dense_writes_no_map_and_bad_dense_flags_are_bad_input() {
         &["--grid-min-height", "1.5", "--grid-max-height", "1.0"],
         &["--camera-height", "nan"],
     ] {
-        let mut args = vec![
-            "run",
-            "--sequence",
-            seq.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(bad);
-        let r = gyslam(&args);
+        let r = run_output(&seq, &out, bad);
         assert_eq!(
             r.status.code(),
             Some(2),
