@@ -86,7 +86,8 @@ impl Mapper {
                 let mut epoch = usize::MAX;
                 let lock = || map.write().unwrap_or_else(|poisoned| poisoned.into_inner());
                 for (message_epoch, keyframe) in rx {
-                    let ba = {
+                    // `None`: the keyframe's map is gone; `Some(adjustment)`: its first half ran.
+                    let started = {
                         let mut map = lock();
                         if map.epoch != message_epoch {
                             stats.stale += 1;
@@ -100,15 +101,15 @@ impl Mapper {
                             Some(current.before_adjustment(&mut map, keyframe, &rig))
                         }
                     };
-                    if let Some(mut ba) = ba {
+                    if let Some(mut adjustment) = started {
                         // Bundle adjustment runs on its own copy, without the lock: tracking
                         // goes on meanwhile (it took seconds on large windows).
-                        if let Some(ba) = &mut ba {
+                        if let Some(ba) = &mut adjustment {
                             ba.optimise(&rig);
                         }
                         let mut map = lock();
                         if map.epoch == message_epoch {
-                            current.after_adjustment(&mut map, keyframe, ba, &rig);
+                            current.after_adjustment(&mut map, keyframe, adjustment, &rig);
                             stats.keyframes_processed += 1;
                         } else {
                             stats.stale += 1;
