@@ -32,6 +32,10 @@ pub enum Command {
     Sim(SimArgs),
     /// The GY detector and its YOLOv5-family relatives: detect objects in images.
     Detect(DetectArgs),
+    /// Train a YOLOv5-family detector (the GY network by default) with yolov5's recipe.
+    Train(TrainArgs),
+    /// Validate a detector on a dataset's val split (mAP as yolov5's val.py).
+    Val(ValArgs),
     /// Run RGB-D SLAM on a sequence (TUM layout): trajectory, keyframes, statistics.
     Run(RunArgs),
     /// Point-cloud tools with PCL's semantics: statistical outlier removal, voxel grid, info.
@@ -656,4 +660,66 @@ pub struct DemoArgs {
     /// Frames of the simulated sequence.
     #[arg(long, default_value_t = 300)]
     pub frames: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TrainDevice {
+    Cpu,
+    Cuda,
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Dataset description (YOLO data.yaml: path, train, val, nc, names).
+    #[arg(long, value_name = "DATA.yaml")]
+    pub data: PathBuf,
+    /// A shipped model name or a YOLOv5 model YAML file (nc is taken from the data).
+    #[arg(long, value_name = "NAME|CFG.yaml", default_value = "gy")]
+    pub model: String,
+    /// Initial weights (safetensors, PyTorch names); random initialisation without.
+    #[arg(long, value_name = "INIT.safetensors")]
+    pub weights: Option<PathBuf>,
+    #[arg(long, default_value_t = 300)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 16)]
+    pub batch: usize,
+    /// Training image size (square, a multiple of 32).
+    #[arg(long, default_value_t = 640)]
+    pub imgsz: usize,
+    #[arg(long, value_enum, default_value_t = TrainDevice::Cpu)]
+    pub device: TrainDevice,
+    /// Threads for augmentation and the network (default: all cores).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Output folder: results.csv, results.png, last/best.safetensors, last_state.safetensors.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Continue the interrupted run in --out exactly where its last epoch ended.
+    #[arg(long)]
+    pub resume: bool,
+    /// Seed of the initialisation, the shuffling and the augmentation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Args)]
+pub struct ValArgs {
+    /// Dataset description (YOLO data.yaml); its val split is scored.
+    #[arg(long, value_name = "DATA.yaml")]
+    pub data: PathBuf,
+    /// A shipped model name or a YOLOv5 model YAML file (default: the weights' metadata, else gy).
+    #[arg(long, value_name = "NAME|CFG.yaml")]
+    pub model: Option<String>,
+    #[arg(long, value_name = "W.safetensors")]
+    pub weights: PathBuf,
+    /// Inference size (default: the weights' training size, else 640).
+    #[arg(long)]
+    pub imgsz: Option<usize>,
+    #[arg(long, default_value_t = 0.001)]
+    pub conf: f32,
+    #[arg(long, default_value_t = 0.6)]
+    pub iou: f32,
+    /// Print {"map50","map","per_class":[...]} as JSON.
+    #[arg(long)]
+    pub json: bool,
 }

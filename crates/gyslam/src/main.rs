@@ -14,6 +14,8 @@ fn main() {
         cli::Command::Demo(args) => commands::demo::run(args),
         cli::Command::Orb { command } => commands::orb::run(command),
         cli::Command::Run(args) => commands::run::run(args),
+        cli::Command::Train(args) => commands::train::run(args),
+        cli::Command::Val(args) => commands::val::run(args),
         cli::Command::Cloud { command } => commands::cloud::run(command),
         cli::Command::Bench { command } => commands::bench::run(command),
         cli::Command::Sim(args) => commands::sim::run(args),

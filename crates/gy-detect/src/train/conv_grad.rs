@@ -181,10 +181,10 @@ fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, 
                 let v = wt[ky * k + kx];
                 let (lo, hi) = valid_columns(kx, s, geom.p, geom.w, wo);
                 let mut acc = 0.0f32;
-                for ox in lo..hi {
+                for (ox, &gv) in g.iter().enumerate().take(hi).skip(lo) {
                     let ix = row + ox * s + kx - geom.p;
-                    acc += g[ox] * x[ix];
-                    dx[ix] += v * g[ox];
+                    acc += gv * x[ix];
+                    dx[ix] += v * gv;
                 }
                 dw[ky * k + kx] += acc;
             }

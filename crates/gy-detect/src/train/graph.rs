@@ -605,9 +605,9 @@ impl Graph {
                 (sd, sdx)
             })
             .collect();
-        for ch in 0..c {
-            p.params[beta].grad[ch] += sums[ch].0 as f32;
-            p.params[gamma].grad[ch] += sums[ch].1 as f32;
+        for (ch, &(sd, sdx)) in sums.iter().enumerate() {
+            p.params[beta].grad[ch] += sd as f32;
+            p.params[gamma].grad[ch] += sdx as f32;
         }
         let mut dx = xv.same_shape();
         let m = (n * plane) as f32;

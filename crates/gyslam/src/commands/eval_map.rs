@@ -4,7 +4,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use gy_detect::metrics::{evaluate, Label, Prediction};
+use gy_detect::metrics::{evaluate, Label, MapMetrics, Prediction};
 use gy_detect::yolo_files::{parse_data_yaml, parse_labels, parse_predictions};
 use serde::Serialize;
 
@@ -83,18 +83,30 @@ pub fn run(args: MapArgs) -> Result<()> {
         return Err(BadInput(format!("{}: the label files hold no boxes", args.labels.display())).into());
     }
     let m = evaluate(&images);
-    let name = |c: usize| names.get(c).cloned();
     if let Some(c) = m.per_class.iter().find(|c| !names.is_empty() && c.class >= names.len()) {
         return Err(BadInput(format!("class {} in the labels has no name in the data.yaml", c.class)).into());
     }
+    report(&m, &names, images.len(), n_labels, n_preds, args.json)
+}
+
+/// Print mAP figures as a val.py-style table, or as JSON (`{"map50","map","mp","mr",...,"per_class"}`).
+pub(crate) fn report(
+    m: &MapMetrics,
+    names: &[String],
+    images: usize,
+    labels: usize,
+    predictions: usize,
+    json: bool,
+) -> Result<()> {
+    let name = |c: usize| names.get(c).cloned();
     let out = MapJson {
         map50: m.map50,
         map: m.map,
         mp: m.mp,
         mr: m.mr,
-        images: images.len(),
-        labels: n_labels,
-        predictions: n_preds,
+        images,
+        labels,
+        predictions,
         per_class: m
             .per_class
             .iter()
@@ -109,7 +121,7 @@ pub fn run(args: MapArgs) -> Result<()> {
             })
             .collect(),
     };
-    if args.json {
+    if json {
         println!("{}", serde_json::to_string(&out).context("JSON")?);
     } else {
         println!(

@@ -14,6 +14,9 @@ pub mod run_dense;
 pub mod run_detections;
 pub mod run_still;
 pub mod sim;
+pub mod train;
+pub mod train_plot;
+pub mod val;
 
 use std::path::{Path, PathBuf};
 

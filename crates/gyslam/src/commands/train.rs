@@ -1,0 +1,153 @@
+//! `gyslam train`: yolov5 v7.0's training recipe (hyp.scratch-low) on a YOLO dataset, with a
+//! progress bar of the loss components and speed, validation after every epoch, results.csv,
+//! results.png and checkpoints in --out.
+
+use crate::cli::{TrainArgs, TrainDevice};
+use crate::exit::BadInput;
+use anyhow::{Context, Result};
+use gy_detect::train::augment::Hyp;
+use gy_detect::train::data::{load_split, DataConfig};
+use gy_detect::train::optim::OptimHyp;
+use gy_detect::train::trainer::{BatchReport, EpochReport, Monitor, TrainConfig, Trainer};
+use gy_detect::{Architecture, ModelConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+struct BarMonitor {
+    bar: ProgressBar,
+    epochs: usize,
+    out: PathBuf,
+}
+
+impl Monitor for BarMonitor {
+    fn batch(&mut self, r: &BatchReport) {
+        if r.batch == 1 {
+            self.bar.reset();
+            self.bar.set_length(r.batches as u64);
+        }
+        self.bar.set_position(r.batch as u64);
+        self.bar.set_message(format!(
+            "epoch {}/{} box {:.4} obj {:.4} cls {:.4} targets {:>3} {:.2} img/s",
+            r.epoch + 1,
+            self.epochs,
+            r.mean_loss[0],
+            r.mean_loss[1],
+            r.mean_loss[2],
+            r.targets,
+            r.images_per_s
+        ));
+    }
+
+    fn epoch(&mut self, r: &EpochReport) {
+        let m = &r.val.metrics;
+        self.bar.println(format!(
+            "epoch {}/{}: loss {:.4} {:.4} {:.4} | val P {:.3} R {:.3} mAP50 {:.3} mAP50-95 {:.3}{} ({:.0} s)",
+            r.epoch + 1,
+            self.epochs,
+            r.train_loss[0],
+            r.train_loss[1],
+            r.train_loss[2],
+            m.mp,
+            m.mr,
+            m.map50,
+            m.map,
+            if r.best { " best" } else { "" },
+            r.seconds
+        ));
+        if let Err(e) = super::train_plot::plot_results(&self.out.join("results.csv"), &self.out.join("results.png")) {
+            self.bar.println(format!("warning: results.png not drawn: {e:#}"));
+        }
+    }
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    if args.device == TrainDevice::Cuda {
+        return Err(BadInput(
+            "--device cuda: this build has no CUDA training backend (the CPU path is the only one so far)".into(),
+        )
+        .into());
+    }
+    if args.imgsz == 0 || !args.imgsz.is_multiple_of(32) {
+        return Err(BadInput(format!("--imgsz {} is not a positive multiple of 32", args.imgsz)).into());
+    }
+    if args.batch == 0 || args.epochs == 0 {
+        return Err(BadInput("--batch and --epochs must be at least 1".into()).into());
+    }
+    let threads = args.workers.unwrap_or(0);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("starting the worker threads")?;
+    pool.install(|| train(args))
+}
+
+fn train(args: TrainArgs) -> Result<()> {
+    let data = DataConfig::load(&args.data).map_err(|e| BadInput(e.to_string()))?;
+    let cfg = ModelConfig::load(&args.model).map_err(|e| BadInput(e.to_string()))?;
+    let arch = Architecture::from_config(&cfg, Some(data.nc)).map_err(|e| BadInput(e.to_string()))?;
+    let load = |name: &str, dir: &std::path::Path| -> Result<_> {
+        let bar = ProgressBar::new(0).with_style(
+            ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} images")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar.set_message(format!("loading {name}"));
+        let split = load_split(dir, data.nc, args.imgsz, &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })
+        .map_err(|e| BadInput(e.to_string()))?;
+        bar.finish_and_clear();
+        let r = &split.report;
+        eprintln!(
+            "{name}: {} images with objects, {} backgrounds ({} without a label file), {} skipped",
+            r.found, r.background, r.missing_labels, r.corrupt
+        );
+        for w in r.warnings.iter().take(10) {
+            eprintln!("warning: {w}");
+        }
+        Ok(split)
+    };
+    let train_split = load("train", &data.train)?;
+    let val_split = load("val", &data.val)?;
+    let config = TrainConfig {
+        model_name: args.model.clone(),
+        names: data.names.clone(),
+        epochs: args.epochs,
+        batch: args.batch,
+        imgsz: args.imgsz,
+        seed: args.seed,
+        out: args.out.clone(),
+        hyp: Hyp::scratch_low(),
+        optim: OptimHyp::scratch_low(),
+    };
+    let mut trainer = Trainer::new(config, arch, train_split.samples.len());
+    if args.resume {
+        trainer.resume().map_err(|e| BadInput(e.to_string()))?;
+        eprintln!("resuming at epoch {}", trainer.next_epoch() + 1);
+    } else if let Some(w) = &args.weights {
+        let weights = gy_detect::nn::Weights::load(w).map_err(|e| BadInput(e.to_string()))?;
+        trainer
+            .load_initial(&weights)
+            .map_err(|e| BadInput(format!("{}: {e}", w.display())))?;
+    }
+    let bar = ProgressBar::new(1).with_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut monitor = BarMonitor {
+        bar,
+        epochs: args.epochs,
+        out: args.out.clone(),
+    };
+    trainer
+        .run(&train_split.samples, &val_split.samples, &mut monitor)
+        .context("training")?;
+    monitor.bar.finish_and_clear();
+    eprintln!(
+        "done: {} (best), {} (last), results.csv, results.png in {}",
+        args.out.join("best.safetensors").display(),
+        args.out.join("last.safetensors").display(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,46 @@
+//! `gyslam val`: a detector on a dataset's val split, as yolov5's val.py (conf 0.001, IoU 0.6).
+
+use crate::cli::ValArgs;
+use crate::exit::BadInput;
+use anyhow::Result;
+use gy_detect::train::data::{load_split, DataConfig};
+use gy_detect::train::val::{validate, ValOptions};
+
+pub fn run(args: ValArgs) -> Result<()> {
+    let data = DataConfig::load(&args.data).map_err(|e| BadInput(e.to_string()))?;
+    let weights = gy_detect::nn::Weights::load(&args.weights).map_err(|e| BadInput(e.to_string()))?;
+    let model = args
+        .model
+        .clone()
+        .or_else(|| weights.metadata.get("model").cloned())
+        .unwrap_or_else(|| "gy".into());
+    let imgsz = args
+        .imgsz
+        .or_else(|| weights.metadata.get("imgsz").and_then(|v| v.parse().ok()))
+        .unwrap_or(640);
+    if imgsz == 0 || !imgsz.is_multiple_of(32) {
+        return Err(BadInput(format!("--imgsz {imgsz} is not a positive multiple of 32")).into());
+    }
+    let cfg = gy_detect::ModelConfig::load(&model).map_err(|e| BadInput(e.to_string()))?;
+    let arch = gy_detect::Architecture::from_config(&cfg, Some(data.nc)).map_err(|e| BadInput(e.to_string()))?;
+    let net = gy_detect::nn::Network::new(arch, &weights)
+        .map_err(|e| BadInput(format!("{}: {e}", args.weights.display())))?;
+    let split = load_split(&data.val, data.nc, imgsz, &|_, _| {}).map_err(|e| BadInput(e.to_string()))?;
+    for w in split.report.warnings.iter().take(10) {
+        eprintln!("warning: {w}");
+    }
+    let options = ValOptions {
+        conf: args.conf,
+        iou: args.iou,
+        ..ValOptions::val_py(imgsz)
+    };
+    let r = validate(&net, &split.samples, &options, &|_| {});
+    if r.labels == 0 {
+        return Err(BadInput(format!(
+            "{}: the val split holds no labelled objects",
+            data.val.display()
+        ))
+        .into());
+    }
+    super::eval_map::report(&r.metrics, &data.names, r.images, r.labels, r.predictions, args.json)
+}
