@@ -700,6 +700,9 @@ pub struct TrainArgs {
     /// Seed of the initialisation, the shuffling and the augmentation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Stop after this many epochs as if interrupted (tests of --resume).
+    #[arg(long, hide = true)]
+    pub stop_after: Option<usize>,
 }
 
 #[derive(Debug, Args)]

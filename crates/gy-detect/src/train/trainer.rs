@@ -37,6 +37,8 @@ pub struct TrainConfig {
     pub out: PathBuf,
     pub hyp: Hyp,
     pub optim: OptimHyp,
+    /// Stop after this many epochs of this invocation, as an interruption would.
+    pub stop_after: Option<usize>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -239,7 +241,12 @@ impl Trainer {
             std::fs::write(&results, format!("{RESULTS_HEADER}\n")).map_err(|e| io_err(&results, e))?;
         }
         let bs = self.cfg.batch;
-        for epoch in self.counters.next_epoch..self.cfg.epochs {
+        let first = self.counters.next_epoch;
+        let end = self
+            .cfg
+            .stop_after
+            .map_or(self.cfg.epochs, |n| (first + n).min(self.cfg.epochs));
+        for epoch in first..end {
             let started = std::time::Instant::now();
             let mut order: Vec<usize> = (0..train.len()).collect();
             order.shuffle(&mut sample_rng(self.cfg.seed ^ 0x5EED, epoch, usize::MAX));

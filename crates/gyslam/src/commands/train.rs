@@ -119,6 +119,7 @@ fn train(args: TrainArgs) -> Result<()> {
         out: args.out.clone(),
         hyp: Hyp::scratch_low(),
         optim: OptimHyp::scratch_low(),
+        stop_after: args.stop_after,
     };
     let mut trainer = Trainer::new(config, arch, train_split.samples.len());
     if args.resume {
