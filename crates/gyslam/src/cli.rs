@@ -248,6 +248,20 @@ pub enum DetectCommand {
         #[arg(long, value_name = "OUT.safetensors")]
         out: PathBuf,
     },
+    /// Copy a checkpoint for deployment: only the tensors the model needs, its metadata (model,
+    /// names, imgsz), optionally in half precision (half the size).
+    Export {
+        /// Model of the weights (default: the weights' metadata).
+        #[arg(long, value_name = "NAME|FILE.yaml")]
+        model: Option<String>,
+        #[arg(long, value_name = "W.safetensors")]
+        weights: PathBuf,
+        #[arg(long, value_name = "OUT.safetensors")]
+        out: PathBuf,
+        /// Store f16 instead of f32.
+        #[arg(long)]
+        half: bool,
+    },
     /// Parameters and GFLOPs as yolov5's model_info reports them.
     Info {
         /// A shipped model (yolov5s, ghost, ghost-coord, ghost-carafe, ghost-coord-carafe,
@@ -283,6 +297,9 @@ pub enum BenchCommand {
     /// The paper's comparison tables (7, 8, 9, 12) on a suite of sequences: every sequence run
     /// N times in each mode (none, box, box-depth, box-still), ATE and RPE as evo computes them.
     Slam(BenchSlamArgs),
+    /// Time one training step of a detector (forward, loss, backward; random weights) and each
+    /// kind of operation in it.
+    Train(BenchTrainArgs),
     /// Time one forward pass of a detector (random weights) on a WxH input.
     Detect {
         #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
@@ -723,6 +740,28 @@ pub struct ValArgs {
     #[arg(long, default_value_t = 0.6)]
     pub iou: f32,
     /// Print {"map50","map","per_class":[...]} as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchTrainArgs {
+    #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
+    pub model: String,
+    #[arg(long, default_value_t = 3)]
+    pub nc: usize,
+    /// Square training size (a multiple of 32).
+    #[arg(long, default_value_t = 320)]
+    pub imgsz: usize,
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Timed steps after one warm-up step.
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// Print {"ms_forward","ms_backward","ms_step","images_per_s","ops":{...}} as JSON.
     #[arg(long)]
     pub json: bool,
 }

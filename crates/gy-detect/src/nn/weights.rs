@@ -99,6 +99,38 @@ fn f16_to_f32(bits: u16) -> f32 {
     f32::from_bits(v)
 }
 
+/// f32 to IEEE half, rounding to nearest even (overflow to infinity, small values to
+/// subnormals or zero).
+fn f32_to_f16(v: f32) -> u16 {
+    let bits = v.to_bits();
+    let sign = ((bits >> 16) & 0x8000) as u16;
+    let exp = ((bits >> 23) & 0xff) as i32;
+    let frac = bits & 0x7f_ffff;
+    if exp == 0xff {
+        return sign | 0x7c00 | if frac != 0 { 0x200 } else { 0 };
+    }
+    let e = exp - 127 + 15;
+    if e >= 0x1f {
+        return sign | 0x7c00;
+    }
+    if e <= 0 {
+        if e < -10 {
+            return sign;
+        }
+        let m = frac | 0x80_0000;
+        let shift = (14 - e) as u32;
+        let half = m >> shift;
+        let rem = m & ((1 << shift) - 1);
+        let mid = 1 << (shift - 1);
+        let round = (rem > mid || (rem == mid && half & 1 == 1)) as u32;
+        return sign | (half + round) as u16;
+    }
+    let half = ((e as u32) << 10) | (frac >> 13);
+    let rem = frac & 0x1fff;
+    let round = (rem > 0x1000 || (rem == 0x1000 && half & 1 == 1)) as u32;
+    sign | (half + round) as u16
+}
+
 impl Weights {
     pub fn load(path: &Path) -> Result<Weights, WeightsError> {
         let file_err = |message: String| WeightsError::File {
@@ -106,8 +138,14 @@ impl Weights {
             message,
         };
         let bytes = std::fs::read(path).map_err(|e| file_err(e.to_string()))?;
-        let st = SafeTensors::deserialize(&bytes).map_err(|e| file_err(format!("not a safetensors file: {e}")))?;
-        let metadata = SafeTensors::read_metadata(&bytes)
+        Weights::from_bytes(&bytes).map_err(|message| file_err(message))
+    }
+
+    /// Parse a safetensors file's bytes; `Err` says what is wrong with them.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Weights, String> {
+        let file_err = |m: String| m;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| file_err(format!("not a safetensors file: {e}")))?;
+        let metadata = SafeTensors::read_metadata(bytes)
             .ok()
             .and_then(|(_, m)| m.metadata().clone())
             .map(|m| m.into_iter().collect())
@@ -154,17 +192,31 @@ impl Weights {
     /// Write every tensor (f32) and the metadata: the project's own checkpoint format, the same
     /// PyTorch state-dict names, readable by `safetensors.torch.load_file`.
     pub fn save_all(&self, path: &Path) -> Result<(), WeightsError> {
+        self.save_as(path, false)
+    }
+
+    /// Write every tensor as f32, or as f16 when `half` (half the size; about 3 significant
+    /// digits, enough for inference — `load` converts back exactly).
+    pub fn save_as(&self, path: &Path, half: bool) -> Result<(), WeightsError> {
+        let dtype = if half { Dtype::F16 } else { Dtype::F32 };
         let bytes: Vec<(&String, &Vec<usize>, Vec<u8>)> = self
             .tensors
             .iter()
-            .map(|(n, (s, v))| (n, s, v.iter().flat_map(|x| x.to_le_bytes()).collect()))
+            .map(|(n, (s, v))| {
+                let raw = if half {
+                    v.iter().flat_map(|x| f32_to_f16(*x).to_le_bytes()).collect()
+                } else {
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+                };
+                (n, s, raw)
+            })
             .collect();
         let views = bytes
             .iter()
             .map(|(n, s, b)| {
                 Ok((
                     (*n).clone(),
-                    safetensors::tensor::TensorView::new(Dtype::F32, (*s).clone(), b)
+                    safetensors::tensor::TensorView::new(dtype, (*s).clone(), b)
                         .map_err(|e| WeightsError::Mismatch(e.to_string()))?,
                 ))
             })
@@ -212,6 +264,18 @@ mod tests {
         assert_eq!(back.tensors, w.tensors);
         assert_eq!(back.metadata, w.metadata);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn half_precision_round_trips() {
+        for v in [1.0f32, -2.0, 0.333_251_95, 5.960_464_5e-8, 65504.0, 0.0, -7.25] {
+            assert_eq!(f16_to_f32(f32_to_f16(v)), v, "{v}");
+        }
+        for v in [0.1f32, 2.718_28, -1e-5, 123.456, 1e-3] {
+            let back = f16_to_f32(f32_to_f16(v));
+            assert!((back - v).abs() <= v.abs() * 1e-3 + 6e-8, "{v} -> {back}");
+        }
+        assert_eq!(f16_to_f32(f32_to_f16(1e6)), f32::INFINITY);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! training step is the same on any thread count.
 
 use super::graph::Batch;
+use crate::nn::ops::{fast_path, Kernel};
 use rayon::prelude::*;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -20,9 +21,11 @@ pub struct ConvGeom {
 }
 
 impl ConvGeom {
+    #[inline(always)]
     pub fn ho(&self) -> usize {
         (self.h + 2 * self.p - self.k) / self.s + 1
     }
+    #[inline(always)]
     pub fn wo(&self) -> usize {
         (self.w + 2 * self.p - self.k) / self.s + 1
     }
@@ -76,6 +79,7 @@ fn gemm(
 }
 
 /// The output columns `ox` whose tap `kx` lands inside a row of `w`: `ox * s + kx - p` in `[0, w)`.
+#[inline(always)]
 fn valid_columns(kx: usize, s: usize, p: usize, w: usize, wo: usize) -> (usize, usize) {
     let lo = if kx >= p { 0 } else { (p - kx).div_ceil(s) };
     let hi = if w + p > kx {
@@ -138,7 +142,35 @@ fn col2im(col: &[f32], c: usize, geom: &ConvGeom, dx: &mut [f32]) {
     }
 }
 
+struct DepthwisePlane;
+type DepthwiseArgs<'a> = (&'a [f32], &'a [f32], &'a ConvGeom, &'a mut [f32]);
+impl<'a> Kernel<DepthwiseArgs<'a>> for DepthwisePlane {
+    type Output = ();
+    #[inline(always)]
+    fn run((x, wt, geom, y): DepthwiseArgs<'a>) {
+        depthwise_plane(x, wt, geom, y)
+    }
+}
+
+struct DepthwisePlaneBackward;
+type DepthwiseBackArgs<'a> = (
+    &'a [f32],
+    &'a [f32],
+    &'a [f32],
+    &'a ConvGeom,
+    &'a mut [f32],
+    &'a mut [f32],
+);
+impl<'a> Kernel<DepthwiseBackArgs<'a>> for DepthwisePlaneBackward {
+    type Output = ();
+    #[inline(always)]
+    fn run((x, wt, dy, geom, dx, dw): DepthwiseBackArgs<'a>) {
+        depthwise_plane_backward(x, wt, dy, geom, dx, dw)
+    }
+}
+
 /// Depthwise forward of one channel plane.
+#[inline(always)]
 fn depthwise_plane(x: &[f32], wt: &[f32], geom: &ConvGeom, y: &mut [f32]) {
     let (ho, wo, k, s) = (geom.ho(), geom.wo(), geom.k, geom.s);
     for oy in 0..ho {
@@ -167,6 +199,7 @@ fn depthwise_plane(x: &[f32], wt: &[f32], geom: &ConvGeom, y: &mut [f32]) {
 }
 
 /// Depthwise backward of one channel plane: adds to `dx` and `dw`.
+#[inline(always)]
 fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, dx: &mut [f32], dw: &mut [f32]) {
     let (ho, wo, k, s) = (geom.ho(), geom.wo(), geom.k, geom.s);
     for oy in 0..ho {
@@ -181,10 +214,20 @@ fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, 
                 let v = wt[ky * k + kx];
                 let (lo, hi) = valid_columns(kx, s, geom.p, geom.w, wo);
                 let mut acc = 0.0f32;
-                for (ox, &gv) in g.iter().enumerate().take(hi).skip(lo) {
-                    let ix = row + ox * s + kx - geom.p;
-                    acc += gv * x[ix];
-                    dx[ix] += v * gv;
+                if s == 1 && hi > lo {
+                    // Contiguous runs: the loop vectorises.
+                    let start = row + lo + kx - geom.p;
+                    let (xs, dxs) = (&x[start..start + hi - lo], &mut dx[start..start + hi - lo]);
+                    for ((&gv, &xv), d) in g[lo..hi].iter().zip(xs).zip(dxs.iter_mut()) {
+                        acc += gv * xv;
+                        *d += v * gv;
+                    }
+                } else {
+                    for (ox, &gv) in g.iter().enumerate().take(hi).skip(lo) {
+                        let ix = row + ox * s + kx - geom.p;
+                        acc += gv * x[ix];
+                        dx[ix] += v * gv;
+                    }
                 }
                 dw[ky * k + kx] += acc;
             }
@@ -206,12 +249,12 @@ pub fn forward(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &ConvGeom) -> B
             if geom.depthwise() {
                 let kk = geom.k * geom.k;
                 for c in 0..geom.c2 {
-                    depthwise_plane(
+                    fast_path::<DepthwisePlane, _>((
                         &img[c * geom.h * geom.w..][..geom.h * geom.w],
                         &w[c * kk..][..kk],
                         geom,
                         &mut out[c * out_plane..][..out_plane],
-                    );
+                    ));
                 }
             } else {
                 let (c1g, c2g, kd) = (geom.c1 / geom.g, geom.c2 / geom.g, geom.kdim());
@@ -279,14 +322,14 @@ pub fn backward(
                     } else {
                         &mut scratch[..]
                     };
-                    depthwise_plane_backward(
+                    fast_path::<DepthwisePlaneBackward, _>((
                         &img[plane.clone()],
                         &w[c * kk..][..kk],
                         &g[c * out_plane..][..out_plane],
                         geom,
                         dxp,
                         &mut dw[c * kk..][..kk],
-                    );
+                    ));
                 }
             } else {
                 let mut col = vec![0.0f32; if geom.pointwise() { 0 } else { kd * out_plane }];

@@ -5,6 +5,7 @@
 //! depthwise convolutions than this needs (issue 5's table).
 
 use super::conv_grad::{self, ConvGeom};
+use super::kernels;
 use super::params::{Bid, ParamStore, Pid};
 use rayon::prelude::*;
 
@@ -80,6 +81,31 @@ enum Node {
     },
 }
 
+/// Seconds spent per kind of operation, forward and backward (when profiling).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct OpTimes {
+    pub forward: std::collections::BTreeMap<&'static str, f64>,
+    pub backward: std::collections::BTreeMap<&'static str, f64>,
+}
+
+impl Node {
+    fn kind(&self) -> &'static str {
+        match self {
+            Node::Input => "input",
+            Node::Conv { geom, .. } if geom.g > 1 && geom.g == geom.c1 => "conv depthwise",
+            Node::Conv { geom, .. } if geom.k == 1 => "conv 1x1",
+            Node::Conv { .. } => "conv kxk",
+            Node::BatchNorm { .. } => "batchnorm",
+            Node::Silu(_) | Node::Relu(_) | Node::Sigmoid(_) => "activation",
+            Node::Add(..) | Node::MulChannel(..) => "add / scale",
+            Node::Concat(_) => "concat",
+            Node::MaxPool(..) | Node::GlobalAvgPool(_) => "pooling",
+            Node::Upsample(..) | Node::Coords(_) => "upsample / coords",
+            Node::Carafe { .. } => "carafe reassembly",
+        }
+    }
+}
+
 /// One forward pass: every value it made and how.
 pub struct Graph {
     nodes: Vec<Node>,
@@ -90,6 +116,10 @@ pub struct Graph {
     /// Running-statistics updates `(mean buffer, var buffer, batch mean, unbiased batch var)`,
     /// applied by [`Graph::apply_running_stats`].
     running: Vec<(Bid, Bid, Vec<f32>, Vec<f32>)>,
+    /// Per-kind times, when asked for (`Graph::profiled`).
+    times: Option<std::cell::RefCell<OpTimes>>,
+    /// When the previous value was pushed: a forward operation's time is the time since.
+    last_push: std::time::Instant,
 }
 
 fn sigmoid(x: f32) -> f32 {
@@ -103,7 +133,21 @@ impl Graph {
             values: Vec::new(),
             train,
             running: Vec::new(),
+            times: None,
+            last_push: std::time::Instant::now(),
         }
+    }
+
+    /// A graph that records how long each kind of operation takes.
+    pub fn profiled(train: bool) -> Graph {
+        Graph {
+            times: Some(Default::default()),
+            ..Graph::new(train)
+        }
+    }
+
+    pub fn times(&self) -> Option<OpTimes> {
+        self.times.as_ref().map(|t| t.borrow().clone())
     }
 
     pub fn value(&self, id: Id) -> &Batch {
@@ -111,6 +155,10 @@ impl Graph {
     }
 
     fn push(&mut self, node: Node, value: Batch) -> Id {
+        if let Some(t) = &self.times {
+            *t.borrow_mut().forward.entry(node.kind()).or_default() += self.last_push.elapsed().as_secs_f64();
+        }
+        self.last_push = std::time::Instant::now();
         self.nodes.push(node);
         self.values.push(value);
         self.values.len() - 1
@@ -165,10 +213,9 @@ impl Graph {
                 .map(|ch| {
                     let (mut s, mut s2) = (0.0f64, 0.0f64);
                     for i in 0..n {
-                        for &v in &xv.data[(i * c + ch) * plane..][..plane] {
-                            s += v as f64;
-                            s2 += (v as f64) * (v as f64);
-                        }
+                        let (a, b) = kernels::plane_stats(&xv.data[(i * c + ch) * plane..][..plane]);
+                        s += a;
+                        s2 += b;
                     }
                     let mean = s / m;
                     let var = (s2 / m - mean * mean).max(0.0);
@@ -194,7 +241,7 @@ impl Graph {
             .for_each(|(k, (out, src))| {
                 let ch = k % c;
                 let (scale, shift) = (g[ch] * inv_std[ch], b[ch] - mean[ch] * g[ch] * inv_std[ch]);
-                out.iter_mut().zip(src).for_each(|(o, &v)| *o = v * scale + shift);
+                kernels::affine(out, src, scale, shift);
             });
         self.push(
             Node::BatchNorm {
@@ -229,7 +276,9 @@ impl Graph {
     }
 
     pub fn silu(&mut self, x: Id) -> Id {
-        self.map(x, Node::Silu(x), |v| v * sigmoid(v))
+        let mut y = self.values[x].clone();
+        y.data.par_chunks_mut(4096).for_each(kernels::silu_in_place);
+        self.push(Node::Silu(x), y)
     }
     pub fn relu(&mut self, x: Id) -> Id {
         self.map(x, Node::Relu(x), |v| v.max(0.0))
@@ -439,6 +488,7 @@ impl Graph {
         }
         for id in (0..self.nodes.len()).rev() {
             let Some(gy) = grads[id].take() else { continue };
+            let started = std::time::Instant::now();
             match &self.nodes[id] {
                 Node::Input => reached.push((id, gy)),
                 Node::Conv { x, w, bias, geom } => {
@@ -468,12 +518,7 @@ impl Graph {
                     dx.data
                         .par_chunks_mut(4096)
                         .zip(xv.data.par_chunks(4096))
-                        .for_each(|(d, v)| {
-                            d.iter_mut().zip(v).for_each(|(d, &v)| {
-                                let s = sigmoid(v);
-                                *d *= s * (1.0 + v * (1.0 - s));
-                            })
-                        });
+                        .for_each(|(d, v)| kernels::silu_backward(d, v));
                     accumulate(&mut grads[*x], dx);
                 }
                 Node::Relu(x) => {
@@ -572,6 +617,9 @@ impl Graph {
                     accumulate(&mut grads[*kernels], dk);
                 }
             }
+            if let Some(t) = &self.times {
+                *t.borrow_mut().backward.entry(self.nodes[id].kind()).or_default() += started.elapsed().as_secs_f64();
+            }
         }
         reached
     }
@@ -597,10 +645,9 @@ impl Graph {
                 let (mut sd, mut sdx) = (0.0f64, 0.0f64);
                 for i in 0..n {
                     let o = (i * c + ch) * plane;
-                    for (&d, &v) in gy.data[o..o + plane].iter().zip(&xv.data[o..o + plane]) {
-                        sd += d as f64;
-                        sdx += (d * (v - mean[ch]) * inv_std[ch]) as f64;
-                    }
+                    let (a, b) = kernels::bn_sums(&gy.data[o..o + plane], &xv.data[o..o + plane], mean[ch]);
+                    sd += a as f64;
+                    sdx += (b * inv_std[ch]) as f64;
                 }
                 (sd, sdx)
             })
@@ -617,11 +664,11 @@ impl Graph {
             let o = k * plane;
             let scale = g[ch] * inv_std[ch];
             if train {
+                // dy - mean(dy) - xhat * mean(dy xhat), with xhat = (x - mean) * istd.
                 let (sd, sdx) = (sums[ch].0 as f32 / m, sums[ch].1 as f32 / m);
-                for ((d, &gyv), &v) in d.iter_mut().zip(&gy.data[o..o + plane]).zip(&xv.data[o..o + plane]) {
-                    let xhat = (v - mean[ch]) * inv_std[ch];
-                    *d = scale * (gyv - sd - xhat * sdx);
-                }
+                let b = sdx * inv_std[ch];
+                let a = sd - mean[ch] * b;
+                kernels::bn_backward(d, &gy.data[o..o + plane], &xv.data[o..o + plane], scale, a, b);
             } else {
                 d.iter_mut()
                     .zip(&gy.data[o..o + plane])

@@ -8,6 +8,7 @@ pub mod augment;
 pub mod conv_grad;
 pub mod data;
 pub mod graph;
+mod kernels;
 pub mod loss_grad;
 pub mod model;
 pub mod optim;

@@ -14,6 +14,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Orb(args) => orb(args),
         BenchCommand::Dense(args) => super::bench_dense::run(args),
         BenchCommand::Slam(args) => super::bench_slam::run(args),
+        BenchCommand::Train(args) => super::bench_train::run(args),
         BenchCommand::Detect {
             model,
             nc,

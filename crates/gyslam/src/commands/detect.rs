@@ -21,6 +21,12 @@ pub fn run(args: DetectArgs) -> Result<()> {
             input,
             out,
         }) => raw(&model, nc, &weights, &input, &out),
+        Some(DetectCommand::Export {
+            model,
+            weights,
+            out,
+            half,
+        }) => export(model, &weights, &out, half),
         None => crate::commands::detect_run::run(args.run),
     }
 }
@@ -34,6 +40,44 @@ pub fn network(model: &str, nc: Option<usize>, weights: &std::path::Path) -> Res
     let arch = Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
     let w = gy_detect::nn::Weights::load(weights).map_err(|e| BadInput(e.to_string()))?;
     gy_detect::nn::Network::new(arch, &w).map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
+}
+
+/// Keep the tensors the network loads (checked by building it) plus Detect's anchors.
+fn export(model: Option<String>, weights: &std::path::Path, out: &std::path::Path, half: bool) -> Result<()> {
+    let w = gy_detect::nn::Weights::load(weights).map_err(|e| BadInput(e.to_string()))?;
+    let model = model.or_else(|| w.metadata.get("model").cloned()).ok_or_else(|| {
+        BadInput(format!(
+            "{}: no `model` in the metadata; pass --model",
+            weights.display()
+        ))
+    })?;
+    let nc = w.metadata.get("nc").and_then(|v| v.parse().ok());
+    let cfg = ModelConfig::load(&model).map_err(|e| BadInput(e.to_string()))?;
+    let arch = Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
+    gy_detect::nn::Network::new(arch, &w).map_err(|e| BadInput(format!("{}: {e}", weights.display())))?;
+    let mut kept = gy_detect::nn::Weights {
+        metadata: w.metadata.clone(),
+        ..Default::default()
+    };
+    kept.metadata.insert("model".into(), model);
+    for (name, t) in &w.tensors {
+        let inference = name.ends_with(".weight")
+            || name.ends_with(".bias")
+            || name.ends_with(".running_mean")
+            || name.ends_with(".running_var")
+            || name.ends_with(".anchors");
+        if inference {
+            kept.tensors.insert(name.clone(), t.clone());
+        }
+    }
+    kept.save_as(out, half)?;
+    eprintln!(
+        "{}: {} tensors{}",
+        out.display(),
+        kept.tensors.len(),
+        if half { " (f16)" } else { "" }
+    );
+    Ok(())
 }
 
 fn raw(
