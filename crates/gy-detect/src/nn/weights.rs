@@ -138,13 +138,12 @@ impl Weights {
             message,
         };
         let bytes = std::fs::read(path).map_err(|e| file_err(e.to_string()))?;
-        Weights::from_bytes(&bytes).map_err(|message| file_err(message))
+        Weights::from_bytes(&bytes).map_err(file_err)
     }
 
     /// Parse a safetensors file's bytes; `Err` says what is wrong with them.
     pub fn from_bytes(bytes: &[u8]) -> Result<Weights, String> {
-        let file_err = |m: String| m;
-        let st = SafeTensors::deserialize(bytes).map_err(|e| file_err(format!("not a safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| String::from(format!("not a safetensors file: {e}")))?;
         let metadata = SafeTensors::read_metadata(bytes)
             .ok()
             .and_then(|(_, m)| m.metadata().clone())
@@ -170,7 +169,7 @@ impl Weights {
                     .chunks_exact(8)
                     .map(|b| f64::from_le_bytes(b.try_into().unwrap()) as f32)
                     .collect(),
-                other => return Err(file_err(format!("tensor `{name}` has unsupported dtype {other:?}"))),
+                other => return Err(String::from(format!("tensor `{name}` has unsupported dtype {other:?}"))),
             };
             tensors.insert(name, (view.shape().to_vec(), values));
         }
@@ -271,7 +270,7 @@ mod tests {
         for v in [1.0f32, -2.0, 0.333_251_95, 5.960_464_5e-8, 65504.0, 0.0, -7.25] {
             assert_eq!(f16_to_f32(f32_to_f16(v)), v, "{v}");
         }
-        for v in [0.1f32, 2.718_28, -1e-5, 123.456, 1e-3] {
+        for v in [0.1f32, 2.5e-2, -1e-5, 123.456, 1e-3] {
             let back = f16_to_f32(f32_to_f16(v));
             assert!((back - v).abs() <= v.abs() * 1e-3 + 6e-8, "{v} -> {back}");
         }
