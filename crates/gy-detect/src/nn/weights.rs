@@ -143,7 +143,7 @@ impl Weights {
 
     /// Parse a safetensors file's bytes; `Err` says what is wrong with them.
     pub fn from_bytes(bytes: &[u8]) -> Result<Weights, String> {
-        let st = SafeTensors::deserialize(bytes).map_err(|e| String::from(format!("not a safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
         let metadata = SafeTensors::read_metadata(bytes)
             .ok()
             .and_then(|(_, m)| m.metadata().clone())
@@ -169,7 +169,7 @@ impl Weights {
                     .chunks_exact(8)
                     .map(|b| f64::from_le_bytes(b.try_into().unwrap()) as f32)
                     .collect(),
-                other => return Err(String::from(format!("tensor `{name}` has unsupported dtype {other:?}"))),
+                other => return Err(format!("tensor `{name}` has unsupported dtype {other:?}")),
             };
             tensors.insert(name, (view.shape().to_vec(), values));
         }
