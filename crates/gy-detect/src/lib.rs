@@ -14,6 +14,7 @@ pub mod detector;
 pub mod loss;
 pub mod metrics;
 pub mod nn;
+pub mod shipped;
 pub mod train;
 pub mod yolo_files;
 

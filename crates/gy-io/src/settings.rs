@@ -6,7 +6,7 @@
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
-//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`) and `Detector.ConfThreshold`. Unknown keys
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold` and `Detector.TimeoutMs`. Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 use crate::opencv_yaml::{YamlDoc, YamlValue};
@@ -54,6 +54,9 @@ pub struct DetectorSettings {
     pub dynamic_classes: Vec<usize>,
     /// Boxes below this confidence are ignored (`Detector.ConfThreshold`).
     pub conf_threshold: f64,
+    /// A frame whose detection takes longer is tracked without boxes (`Detector.TimeoutMs`;
+    /// not applied in `--sequential` runs, which wait, to stay reproducible).
+    pub timeout_ms: f64,
 }
 
 impl Default for DetectorSettings {
@@ -64,6 +67,7 @@ impl Default for DetectorSettings {
         DetectorSettings {
             dynamic_classes: vec![0, 1],
             conf_threshold: 0.25,
+            timeout_ms: 250.0,
         }
     }
 }
@@ -162,9 +166,23 @@ impl Reader<'_> {
                 ));
             }
         };
+        let timeout_key = "Detector.TimeoutMs";
+        let timeout_ms = match self.f64(timeout_key)? {
+            None => defaults.timeout_ms,
+            Some(t) if t > 0.0 => t,
+            Some(t) => {
+                let line = self.doc.get(timeout_key).map_or(0, |e| e.line);
+                return Err(IoError::parse(
+                    self.path,
+                    line,
+                    format!("`{timeout_key}` must be a positive number of milliseconds, found {t}"),
+                ));
+            }
+        };
         Ok(DetectorSettings {
             dynamic_classes,
             conf_threshold,
+            timeout_ms,
         })
     }
 
@@ -454,9 +472,10 @@ impl Settings {
         let classes: Vec<String> = self.detector.dynamic_classes.iter().map(|c| c.to_string()).collect();
         let _ = write!(
             s,
-            "\n# gyslam: class ids treated as dynamic, and the detections' confidence threshold\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\n",
+            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\n",
             classes.join(", "),
-            yaml_float(self.detector.conf_threshold)
+            yaml_float(self.detector.conf_threshold),
+            yaml_float(self.detector.timeout_ms)
         );
         s
     }
@@ -576,6 +595,10 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("`person` is not a class id"));
+        let t = format!("{ORBSLAM3_TUM3}Detector.TimeoutMs: 40\n");
+        assert_eq!(parse(&t).unwrap().detector.timeout_ms, 40.0);
+        let t = format!("{ORBSLAM3_TUM3}Detector.TimeoutMs: 0\n");
+        assert!(parse(&t).unwrap_err().to_string().contains("TimeoutMs"));
         let conf = format!("{ORBSLAM3_TUM3}Detector.ConfThreshold: 1.5\n");
         assert!(parse(&conf).unwrap_err().to_string().contains("must be in [0, 1]"));
     }

@@ -200,21 +200,23 @@ pub struct DetectArgs {
 
 #[derive(Debug, Args)]
 pub struct DetectRunArgs {
-    /// A shipped model name or a YOLOv5 model YAML file.
-    #[arg(long, value_name = "NAME|FILE.yaml", default_value = "gy")]
-    pub model: String,
+    /// A shipped model name or a YOLOv5 model YAML file (default: the weights' metadata, else gy).
+    #[arg(long, value_name = "NAME|FILE.yaml")]
+    pub model: Option<String>,
     /// Number of classes (overrides the YAML's nc).
     #[arg(long)]
     pub nc: Option<usize>,
-    /// Weights (safetensors with PyTorch state-dict names).
+    /// Weights (safetensors with PyTorch state-dict names; default: the shipped
+    /// models/gy-sim.safetensors).
     #[arg(long, value_name = "W.safetensors")]
     pub weights: Option<PathBuf>,
     /// An image or a folder of images.
     #[arg(long, value_name = "IMG|DIR")]
     pub source: Option<PathBuf>,
-    /// Inference size (longest side, a multiple of 32).
-    #[arg(long, default_value_t = 640)]
-    pub imgsz: usize,
+    /// Inference size (longest side, a multiple of 32; default: the weights' training size,
+    /// else 640).
+    #[arg(long)]
+    pub imgsz: Option<usize>,
     /// Confidence threshold.
     #[arg(long, default_value_t = 0.25)]
     pub conf: f32,
@@ -730,8 +732,9 @@ pub struct ValArgs {
     /// A shipped model name or a YOLOv5 model YAML file (default: the weights' metadata, else gy).
     #[arg(long, value_name = "NAME|CFG.yaml")]
     pub model: Option<String>,
+    /// Weights (default: the shipped models/gy-sim.safetensors).
     #[arg(long, value_name = "W.safetensors")]
-    pub weights: PathBuf,
+    pub weights: Option<PathBuf>,
     /// Inference size (default: the weights' training size, else 640).
     #[arg(long)]
     pub imgsz: Option<usize>,

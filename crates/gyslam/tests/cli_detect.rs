@@ -152,3 +152,40 @@ fn raw_outputs_and_detection_through_the_cli() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("multiple of 32"));
 }
+
+#[test]
+fn the_shipped_model_is_the_default_and_carries_its_settings() {
+    if !gy_detect::shipped::available() {
+        eprintln!("skipped: models/gy-sim.safetensors was absent at build time");
+        return;
+    }
+    let w = gy_detect::shipped::shipped_weights().unwrap();
+    assert_eq!(w.metadata["model"], "gy");
+    assert_eq!(w.metadata["names"], "person,robot,package");
+    assert_eq!(w.metadata["imgsz"], "320");
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    let r = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args([
+            "sim", "--camera", "static", "--agents", "walking", "--frames", "2", "--seed", "4", "--out",
+        ])
+        .arg(&seq)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let img = std::fs::read_dir(seq.join("rgb"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let r = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args(["detect", "--json", "--source"])
+        .arg(&img)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let j: Value = serde_json::from_slice(&r.stdout).unwrap();
+    let dets = j[0]["detections"].as_array().unwrap();
+    assert!(dets.iter().any(|d| d["name"] == "person"), "a walker is found: {j}");
+}

@@ -338,8 +338,8 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
             "the network ran: {s}"
         );
     }
-    // Plain `gy` (no trained model ships yet), missing weights and a bad model name: bad input.
-    for bad in ["gy", "gy:/no/such.safetensors", "nomodel:x.safetensors", "gy:"] {
+    // Missing weights and a bad model name: bad input.
+    for bad in ["gy:/no/such.safetensors", "nomodel:x.safetensors", "gy:"] {
         let r = run_in(&seq, &out, &["--detector", bad]);
         assert_eq!(
             r.status.code(),
@@ -348,6 +348,47 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
             String::from_utf8_lossy(&r.stderr)
         );
     }
+}
+
+#[test]
+fn plain_gy_runs_the_shipped_model() {
+    if !gy_detect::shipped::available() {
+        eprintln!("skipped: models/gy-sim.safetensors was absent at build time");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate_walking(&seq, 10);
+    let r = run_in(&seq, &out, &["--detector", "gy", "--no-dense"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&out);
+    assert_eq!(s["detector"], "gy");
+    assert_eq!(s["detection_failures"], 0);
+    assert!(
+        s["ms_per_frame"]["detect"].as_f64().unwrap() > 1.0,
+        "the network ran: {s}"
+    );
+    // The simulated walkers are found: most frames have dynamic boxes.
+    assert!(s["frames_with_boxes"].as_u64().unwrap() >= 7, "{s}");
+    // A detection slower than Detector.TimeoutMs costs its frame the boxes, not the tracking.
+    let settings = seq.join("settings.yaml");
+    let text = std::fs::read_to_string(&settings).unwrap();
+    let slow = tmp.path().join("timeout.yaml");
+    std::fs::write(
+        &slow,
+        text.replace("Detector.TimeoutMs: 250.0", "Detector.TimeoutMs: 0.01"),
+    )
+    .unwrap();
+    let r = run_in(
+        &seq,
+        &out,
+        &["--detector", "gy", "--no-dense", "--settings", slow.to_str().unwrap()],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("Detector.TimeoutMs"));
+    let s = stats(&out);
+    assert!(s["detection_failures"].as_u64().unwrap() >= 8, "{s}");
+    assert_eq!(s["tracked"], 10, "{s}");
 }
 
 #[test]

@@ -203,3 +203,39 @@ fn bad_datasets_are_reported_not_panicked_on() {
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("nope.yaml"));
 }
+
+/// The shipped model on a validation set from seeds it never saw (issue 6: mAP@0.5 >= 0.90).
+#[test]
+fn the_shipped_model_generalises_to_unseen_seeds() {
+    if !gy_detect::shipped::available() {
+        eprintln!("skipped: models/gy-sim.safetensors was absent at build time");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("unseen");
+    ok(&gyslam(&[
+        "sim",
+        "detection-dataset",
+        "--seed",
+        "4242",
+        "--images",
+        "120",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    // Score every image (the generator's own val split is a tenth of them).
+    let yaml = tmp.path().join("unseen.yaml");
+    std::fs::write(
+        &yaml,
+        format!(
+            "path: {}\ntrain: images/train\nval: images/train\nnc: 3\nnames: [person, robot, package]\n",
+            out.display()
+        ),
+    )
+    .unwrap();
+    let v = gyslam(&["val", "--data", yaml.to_str().unwrap(), "--json"]);
+    ok(&v);
+    let j: Value = serde_json::from_slice(&v.stdout).unwrap();
+    let map50 = j["map50"].as_f64().unwrap();
+    assert!(map50 >= 0.90, "mAP@0.5 {map50} on unseen seeds: {j}");
+}

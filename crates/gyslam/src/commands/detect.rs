@@ -31,6 +31,37 @@ pub fn run(args: DetectArgs) -> Result<()> {
     }
 }
 
+/// A network with the defaults its weights carry: `weights` (default: the shipped model),
+/// `model` (default: the weights' metadata, else gy), `nc` (default: the metadata, else the
+/// YAML's). Returns the network and the training image size the metadata names.
+pub fn network_with_defaults(
+    model: Option<&str>,
+    nc: Option<usize>,
+    weights: Option<&std::path::Path>,
+) -> Result<(gy_detect::nn::Network, Option<usize>)> {
+    if nc == Some(0) {
+        return Err(BadInput("--nc must be at least 1".into()).into());
+    }
+    let (w, source) = match weights {
+        Some(p) => (
+            gy_detect::nn::Weights::load(p).map_err(|e| BadInput(e.to_string()))?,
+            p.display().to_string(),
+        ),
+        None => (
+            gy_detect::shipped::shipped_weights().map_err(BadInput)?,
+            gy_detect::shipped::SHIPPED_MODEL_PATH.to_string(),
+        ),
+    };
+    let meta_model = w.metadata.get("model").cloned();
+    let model = model.map(str::to_string).or(meta_model).unwrap_or_else(|| "gy".into());
+    let nc = nc.or_else(|| w.metadata.get("nc").and_then(|v| v.parse().ok()));
+    let imgsz = w.metadata.get("imgsz").and_then(|v| v.parse().ok());
+    let cfg = ModelConfig::load(&model).map_err(|e| BadInput(e.to_string()))?;
+    let arch = Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
+    let net = gy_detect::nn::Network::new(arch, &w).map_err(|e| BadInput(format!("{source}: {e}")))?;
+    Ok((net, imgsz))
+}
+
 /// The network of `model` with `weights`.
 pub fn network(model: &str, nc: Option<usize>, weights: &std::path::Path) -> Result<gy_detect::nn::Network> {
     if nc == Some(0) {

@@ -95,25 +95,25 @@ fn annotate(img: &image::RgbImage, dets: &[Detection], out: &Path) -> Result<()>
 }
 
 pub fn run(a: DetectRunArgs) -> Result<()> {
-    let weights = a
-        .weights
-        .clone()
-        .ok_or_else(|| BadInput("--weights W.safetensors is required (no trained model ships yet)".into()))?;
     let source = a
         .source
         .clone()
         .ok_or_else(|| BadInput("--source IMG|DIR is required".into()))?;
-    if a.imgsz == 0 || !a.imgsz.is_multiple_of(32) {
-        return Err(BadInput(format!("--imgsz must be a positive multiple of 32, got {}", a.imgsz)).into());
+    if let Some(s) = a.imgsz {
+        if s == 0 || !s.is_multiple_of(32) {
+            return Err(BadInput(format!("--imgsz must be a positive multiple of 32, got {s}")).into());
+        }
     }
     if !(0.0..=1.0).contains(&a.conf) || !(0.0..=1.0).contains(&a.iou) {
         return Err(BadInput("--conf and --iou must lie in [0, 1]".into()).into());
     }
     let files = images_of(&source)?;
+    let (net, trained_size) =
+        crate::commands::detect::network_with_defaults(a.model.as_deref(), a.nc, a.weights.as_deref())?;
     let det = YoloDetector {
-        net: crate::commands::detect::network(&a.model, a.nc, &weights)?,
+        net,
         options: DetectOptions {
-            imgsz: a.imgsz,
+            imgsz: a.imgsz.or(trained_size).unwrap_or(640),
             conf: a.conf,
             iou: a.iou,
             max_det: a.max_det,

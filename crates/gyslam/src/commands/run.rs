@@ -274,7 +274,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     }
     let wall = Instant::now();
     let settings = settings_for(&args.sequence, args.settings.as_deref())?;
-    let source = BoxSource::parse(&args.detector, &args.sequence, &settings.detector).map_err(BadInput)?;
+    let source =
+        BoxSource::parse(&args.detector, &args.sequence, &settings.detector, args.sequential).map_err(BadInput)?;
     let options = SequenceOptions {
         depth_factor: settings.depth_map_factor,
         ..SequenceOptions::default()

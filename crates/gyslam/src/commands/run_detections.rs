@@ -11,6 +11,8 @@ use gy_detect::{DetectOptions, Detector, YoloDetector};
 use gy_io::{DetectorSettings, TumSequence};
 use gy_orb::FeatureMask;
 use image::RgbImage;
+use std::sync::Arc;
+use std::time::Duration;
 
 /// Where boxes come from. Which classes are dynamic and the confidence threshold come from the
 /// settings (`Detector.DynamicClasses`, default person and robot; `Detector.ConfThreshold`,
@@ -26,8 +28,10 @@ pub enum BoxSource {
     /// A YOLOv5-family network (`gy:WEIGHTS`, or `MODEL:WEIGHTS` for another shipped model or
     /// a model YAML) run on every frame.
     Model {
-        detector: Box<YoloDetector>,
+        detector: Arc<YoloDetector>,
         select: DetectorSettings,
+        /// How long a frame's detection may take (`None`: wait, as `--sequential` does).
+        timeout: Option<Duration>,
         /// One thread: the detector has its own core beside extraction and tracking (on two
         /// cores, splitting its layers over a busy pool made it slower, docs/BENCHMARKS.md).
         pool: rayon::ThreadPool,
@@ -38,47 +42,95 @@ pub enum BoxSource {
 /// 320x256 after the letterbox): GY at this size fits beside the rest of a 30 FPS pipeline.
 pub const MODEL_IMGSZ: usize = 320;
 
+/// Run the detector on its pool. A network that panics costs the frame its boxes; so does one
+/// that takes longer than `timeout` (its late result is dropped, and frames queued behind it
+/// wait their own timeout).
+fn detect_in_pool(
+    detector: &Arc<YoloDetector>,
+    pool: &rayon::ThreadPool,
+    rgb: &RgbImage,
+    timeout: Option<Duration>,
+) -> Result<Vec<gy_detect::Detection>, String> {
+    let run = |d: &YoloDetector, img: &RgbImage| {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| d.detect(img)))
+            .map_err(|_| "the detector failed".to_string())
+    };
+    let Some(limit) = timeout else {
+        return pool.install(|| run(detector, rgb));
+    };
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    let (det, img) = (Arc::clone(detector), rgb.clone());
+    pool.spawn(move || {
+        let _ = tx.send(run(&det, &img));
+    });
+    match rx.recv_timeout(limit) {
+        Ok(r) => r,
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Err(format!(
+            "the detector took longer than {} ms (Detector.TimeoutMs)",
+            limit.as_secs_f64() * 1e3
+        )),
+        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => Err("the detector failed".into()),
+    }
+}
+
 impl BoxSource {
-    /// From `--detector`: `none`, `labels`, or `MODEL:WEIGHTS.safetensors` (`gy:...`; nc 3:
-    /// person, robot, package). Plain `gy` would use the shipped trained model, which the
-    /// training issue has not produced yet.
-    pub fn parse(spec: &str, sequence: &Path, select: &DetectorSettings) -> Result<BoxSource, String> {
+    /// From `--detector`: `none`, `labels`, `gy` (the shipped models/gy-sim.safetensors at its
+    /// training size) or `MODEL:WEIGHTS.safetensors` (`gy:...`; nc 3: person, robot, package).
+    pub fn parse(
+        spec: &str,
+        sequence: &Path,
+        select: &DetectorSettings,
+        sequential: bool,
+    ) -> Result<BoxSource, String> {
+        let timeout = (!sequential).then(|| Duration::from_secs_f64(select.timeout_ms / 1e3));
         match spec {
             "none" => Ok(BoxSource::None),
             "labels" => Ok(BoxSource::Labels {
                 dir: sequence.join("labels"),
                 select: select.clone(),
             }),
-            "gy" => Err(
-                "--detector gy: no trained GY model ships yet (the training issue); pass gy:WEIGHTS.safetensors (YOLOv5-named weights, nc 3), or labels"
-                    .to_string(),
-            ),
+            "gy" => {
+                let shipped = gy_detect::shipped::shipped_model().map_err(|e| format!("--detector gy: {e}"))?;
+                BoxSource::model(shipped.net, shipped.imgsz, select, timeout, spec)
+            }
             other => match other.split_once(':') {
                 Some((model, weights)) if !model.is_empty() && !weights.is_empty() => {
                     let net = crate::commands::detect::network(model, Some(3), Path::new(weights))
                         .map_err(|e| format!("--detector {other}: {e:#}"))?;
-                    Ok(BoxSource::Model {
-                        detector: Box::new(YoloDetector {
-                            net,
-                            options: DetectOptions {
-                                imgsz: MODEL_IMGSZ,
-                                conf: select.conf_threshold as f32,
-                                ..DetectOptions::default()
-                            },
-                        }),
-                        select: select.clone(),
-                        pool: rayon::ThreadPoolBuilder::new()
-                            .num_threads(1)
-                            .thread_name(|_| "detector".into())
-                            .build()
-                            .map_err(|e| format!("--detector {other}: cannot start its thread: {e}"))?,
-                    })
+                    BoxSource::model(net, MODEL_IMGSZ, select, timeout, other)
                 }
                 _ => Err(format!(
-                    "--detector {other}: available are `none`, `labels` and `gy:WEIGHTS.safetensors` (or MODEL:WEIGHTS)"
+                    "--detector {other}: available are `none`, `labels`, `gy` (the shipped model) and `gy:WEIGHTS.safetensors` (or MODEL:WEIGHTS)"
                 )),
             },
         }
+    }
+
+    /// A network on its own one-thread pool, boxes at `conf_threshold` and above.
+    fn model(
+        net: gy_detect::nn::Network,
+        imgsz: usize,
+        select: &DetectorSettings,
+        timeout: Option<Duration>,
+        spec: &str,
+    ) -> Result<BoxSource, String> {
+        Ok(BoxSource::Model {
+            timeout,
+            detector: Arc::new(YoloDetector {
+                net,
+                options: DetectOptions {
+                    imgsz,
+                    conf: select.conf_threshold as f32,
+                    ..DetectOptions::default()
+                },
+            }),
+            select: select.clone(),
+            pool: rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(|_| "detector".into())
+                .build()
+                .map_err(|e| format!("--detector {spec}: cannot start its thread: {e}"))?,
+        })
     }
 
     pub fn is_none(&self) -> bool {
@@ -100,13 +152,12 @@ impl BoxSource {
         };
         match self {
             BoxSource::None => Ok(Vec::new()),
-            BoxSource::Model { detector, select, pool } => Ok(pool
-                .install(|| {
-                    // A failing network must not end the run: the frame goes on without boxes
-                    // and is counted as a detection failure.
-                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| detector.detect(rgb)))
-                        .map_err(|_| format!("frame {index}: the detector failed"))
-                })?
+            BoxSource::Model {
+                detector,
+                select,
+                pool,
+                timeout,
+            } => Ok(detect_in_pool(detector, pool, rgb, *timeout)?
                 .into_iter()
                 .filter(|d| select.dynamic_classes.contains(&d.class) && d.score as f64 >= select.conf_threshold)
                 .map(|d| clip(d.bbox.map(|v| v as f64)))

@@ -8,23 +8,12 @@ use gy_detect::train::val::{validate, ValOptions};
 
 pub fn run(args: ValArgs) -> Result<()> {
     let data = DataConfig::load(&args.data).map_err(|e| BadInput(e.to_string()))?;
-    let weights = gy_detect::nn::Weights::load(&args.weights).map_err(|e| BadInput(e.to_string()))?;
-    let model = args
-        .model
-        .clone()
-        .or_else(|| weights.metadata.get("model").cloned())
-        .unwrap_or_else(|| "gy".into());
-    let imgsz = args
-        .imgsz
-        .or_else(|| weights.metadata.get("imgsz").and_then(|v| v.parse().ok()))
-        .unwrap_or(640);
+    let (net, trained_size) =
+        super::detect::network_with_defaults(args.model.as_deref(), Some(data.nc), args.weights.as_deref())?;
+    let imgsz = args.imgsz.or(trained_size).unwrap_or(640);
     if imgsz == 0 || !imgsz.is_multiple_of(32) {
         return Err(BadInput(format!("--imgsz {imgsz} is not a positive multiple of 32")).into());
     }
-    let cfg = gy_detect::ModelConfig::load(&model).map_err(|e| BadInput(e.to_string()))?;
-    let arch = gy_detect::Architecture::from_config(&cfg, Some(data.nc)).map_err(|e| BadInput(e.to_string()))?;
-    let net = gy_detect::nn::Network::new(arch, &weights)
-        .map_err(|e| BadInput(format!("{}: {e}", args.weights.display())))?;
     let split = load_split(&data.val, data.nc, imgsz, &|_, _| {}).map_err(|e| BadInput(e.to_string()))?;
     for w in split.report.warnings.iter().take(10) {
         eprintln!("warning: {w}");
