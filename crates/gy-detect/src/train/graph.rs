@@ -4,6 +4,7 @@
 //! tests), because the general autodiff libraries measured here were 10-40x slower on
 //! depthwise convolutions than this needs (issue 5's table).
 
+use super::carafe_grad::{self, CarafeGeom};
 use super::conv_grad::{self, ConvGeom};
 use super::kernels;
 use super::params::{Bid, ParamStore, Pid};
@@ -418,52 +419,20 @@ impl Graph {
         let (xv, kv) = (&self.values[x], &self.values[kernels]);
         let (h, w, taps) = (xv.h, xv.w, k_up * k_up);
         let (h2, w2) = (h * scale, w * scale);
-        let r = (k_up / 2) as isize;
+        let geom = CarafeGeom { h, w, scale, k_up };
         // weights[i][t][oy][ox]
         let mut weights = vec![0.0f32; xv.n * taps * h2 * w2];
         weights.par_chunks_mut(taps * h2 * w2).enumerate().for_each(|(i, wi)| {
-            let kimg = &kv.data[i * kv.c * h * w..][..kv.c * h * w];
-            let mut logits = vec![0.0f32; taps];
-            for oy in 0..h2 {
-                for ox in 0..w2 {
-                    let sub = (oy % scale) * scale + ox % scale;
-                    for (t, l) in logits.iter_mut().enumerate() {
-                        *l = kimg[(t * scale * scale + sub) * h * w + (oy / scale) * w + ox / scale];
-                    }
-                    let m = logits.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-                    let mut sum = 0.0;
-                    for l in logits.iter_mut() {
-                        *l = (*l - m).exp();
-                        sum += *l;
-                    }
-                    for (t, l) in logits.iter().enumerate() {
-                        wi[(t * h2 + oy) * w2 + ox] = l / sum;
-                    }
-                }
-            }
+            wi.copy_from_slice(&carafe_grad::softmax_weights(
+                &kv.data[i * kv.c * h * w..][..kv.c * h * w],
+                &geom,
+            ));
         });
         let mut y = Batch::zeros(xv.n, xv.c, h2, w2);
         y.data.par_chunks_mut(h2 * w2).enumerate().for_each(|(pi, dst)| {
             let i = pi / xv.c;
-            let src = &xv.data[pi * h * w..][..h * w];
             let wi = &weights[i * taps * h2 * w2..][..taps * h2 * w2];
-            for t in 0..taps {
-                let (dy, dx) = ((t / k_up) as isize - r, (t % k_up) as isize - r);
-                let wt = &wi[t * h2 * w2..][..h2 * w2];
-                for oy in 0..h2 {
-                    let sy = (oy / scale) as isize + dy;
-                    if sy < 0 || sy >= h as isize {
-                        continue;
-                    }
-                    let srow = &src[sy as usize * w..][..w];
-                    for ox in 0..w2 {
-                        let sx = (ox / scale) as isize + dx;
-                        if sx >= 0 && sx < w as isize {
-                            dst[oy * w2 + ox] += wt[oy * w2 + ox] * srow[sx as usize];
-                        }
-                    }
-                }
-            }
+            carafe_grad::reassemble(&xv.data[pi * h * w..][..h * w], wi, &geom, dst);
         });
         self.push(
             Node::Carafe {
@@ -690,7 +659,7 @@ impl Graph {
         let (xv, kv) = (&self.values[x], &self.values[kernels]);
         let (c, h, w, taps) = (xv.c, xv.h, xv.w, k_up * k_up);
         let (h2, w2) = (h * scale, w * scale);
-        let r = (k_up / 2) as isize;
+        let geom = CarafeGeom { h, w, scale, k_up };
         let mut dx = xv.same_shape();
         let mut dk = kv.same_shape();
         dx.data
@@ -702,44 +671,16 @@ impl Graph {
                 // d loss / d weight, per tap and output pixel, summed over channels.
                 let mut dwt = vec![0.0f32; taps * h2 * w2];
                 for ch in 0..c {
-                    let src = &xv.data[(i * c + ch) * h * w..][..h * w];
-                    let dsrc = &mut dxi[ch * h * w..][..h * w];
-                    let g = &gy.data[(i * c + ch) * h2 * w2..][..h2 * w2];
-                    for t in 0..taps {
-                        let (dy, ddx) = ((t / k_up) as isize - r, (t % k_up) as isize - r);
-                        let wt = &wi[t * h2 * w2..][..h2 * w2];
-                        let dw = &mut dwt[t * h2 * w2..][..h2 * w2];
-                        for oy in 0..h2 {
-                            let sy = (oy / scale) as isize + dy;
-                            if sy < 0 || sy >= h as isize {
-                                continue;
-                            }
-                            let row = sy as usize * w;
-                            for ox in 0..w2 {
-                                let sx = (ox / scale) as isize + ddx;
-                                if sx >= 0 && sx < w as isize {
-                                    let o = oy * w2 + ox;
-                                    let si = row + sx as usize;
-                                    dw[o] += g[o] * src[si];
-                                    dsrc[si] += g[o] * wt[o];
-                                }
-                            }
-                        }
-                    }
+                    carafe_grad::reassemble_backward(
+                        &xv.data[(i * c + ch) * h * w..][..h * w],
+                        wi,
+                        &gy.data[(i * c + ch) * h2 * w2..][..h2 * w2],
+                        &geom,
+                        &mut dwt,
+                        &mut dxi[ch * h * w..][..h * w],
+                    );
                 }
-                // Softmax backward, then undo the pixel shuffle.
-                for oy in 0..h2 {
-                    for ox in 0..w2 {
-                        let o = oy * w2 + ox;
-                        let dot: f32 = (0..taps).map(|t| wi[t * h2 * w2 + o] * dwt[t * h2 * w2 + o]).sum();
-                        let sub = (oy % scale) * scale + ox % scale;
-                        for t in 0..taps {
-                            let wv = wi[t * h2 * w2 + o];
-                            dki[(t * scale * scale + sub) * h * w + (oy / scale) * w + ox / scale] +=
-                                wv * (dwt[t * h2 * w2 + o] - dot);
-                        }
-                    }
-                }
+                carafe_grad::kernels_gradient(wi, &dwt, &geom, dki);
             });
         (dx, dk)
     }

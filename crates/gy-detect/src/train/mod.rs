@@ -5,6 +5,7 @@
 //! ([`optim`]), validation ([`val`]) and the epoch loop with checkpoints ([`trainer`]).
 
 pub mod augment;
+pub mod carafe_grad;
 pub mod conv_grad;
 pub mod data;
 pub mod graph;
