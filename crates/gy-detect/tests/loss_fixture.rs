@@ -118,4 +118,39 @@ fn targets_and_loss_match_compute_loss() {
             "{name}: {ours} vs {want32} (float32)"
         );
     }
+    // The training path's loss (with its gradient) on the same predictions, converted from
+    // ComputeLoss's [bs, na, ny, nx, no] to the head's [bs, na * no, ny, nx] layout.
+    let heads: Vec<gy_detect::train::Batch> = p
+        .iter()
+        .zip(&grids)
+        .map(|(data, &(nx, ny))| {
+            let mut b = gy_detect::train::Batch::zeros(2, 24, ny, nx);
+            let plane = ny * nx;
+            for i in 0..2 {
+                for a in 0..3 {
+                    for cell in 0..plane {
+                        for o in 0..8 {
+                            b.data[((i * 3 + a) * 8 + o) * plane + cell] = data[((i * 3 + a) * plane + cell) * 8 + o];
+                        }
+                    }
+                }
+            }
+            b
+        })
+        .collect();
+    let inputs: Vec<(&gy_detect::train::Batch, usize, usize)> = heads.iter().map(|b| (b, 3, 8)).collect();
+    let (train_loss, grads) = gy_detect::train::loss_grad::loss_and_grad(&inputs, &targets, &anchors, &config);
+    for (ours, name) in [
+        (train_loss.lbox, "lbox"),
+        (train_loss.lobj, "lobj"),
+        (train_loss.lcls, "lcls"),
+        (train_loss.total, "loss"),
+    ] {
+        let want = f64s(&st, &format!("{name}_f64"))[0];
+        assert!(
+            ((ours - want) / want).abs() < 1e-9,
+            "training loss {name}: {ours} vs {want}"
+        );
+    }
+    assert!(grads.iter().all(|g| g.data.iter().all(|v| v.is_finite())));
 }
