@@ -19,6 +19,18 @@ struct BarMonitor {
     out: PathBuf,
 }
 
+impl BarMonitor {
+    /// A line above the bar, or on stderr when there is no bar (not a terminal: logs keep
+    /// the epoch summaries).
+    fn line(&self, text: String) {
+        if self.bar.is_hidden() {
+            eprintln!("{text}");
+        } else {
+            self.bar.println(text);
+        }
+    }
+}
+
 impl Monitor for BarMonitor {
     fn batch(&mut self, r: &BatchReport) {
         if r.batch == 1 {
@@ -40,7 +52,7 @@ impl Monitor for BarMonitor {
 
     fn epoch(&mut self, r: &EpochReport) {
         let m = &r.val.metrics;
-        self.bar.println(format!(
+        self.line(format!(
             "epoch {}/{}: loss {:.4} {:.4} {:.4} | val P {:.3} R {:.3} mAP50 {:.3} mAP50-95 {:.3}{} ({:.0} s)",
             r.epoch + 1,
             self.epochs,
@@ -55,7 +67,7 @@ impl Monitor for BarMonitor {
             r.seconds
         ));
         if let Err(e) = super::train_plot::plot_results(&self.out.join("results.csv"), &self.out.join("results.png")) {
-            self.bar.println(format!("warning: results.png not drawn: {e:#}"));
+            self.line(format!("warning: results.png not drawn: {e:#}"));
         }
     }
 }
