@@ -253,9 +253,7 @@ impl TrainModel {
 
     fn bid(&self, name: &str) -> usize {
         self.params
-            .buffers
-            .iter()
-            .position(|b| b.name == name)
+            .buffer(name)
             .unwrap_or_else(|| panic!("TrainModel built without {name}"))
     }
 

@@ -71,6 +71,10 @@ impl ParamStore {
         self.param_index.get(name).copied()
     }
 
+    pub fn buffer(&self, name: &str) -> Option<Bid> {
+        self.buffer_index.get(name).copied()
+    }
+
     pub fn zero_grad(&mut self) {
         for p in &mut self.params {
             p.grad.fill(0.0);

@@ -89,7 +89,6 @@ pub fn fitness(v: &ValResult) -> f64 {
 pub trait Monitor {
     fn batch(&mut self, r: &BatchReport);
     fn epoch(&mut self, r: &EpochReport);
-    fn validating(&mut self, _done: usize, _total: usize) {}
 }
 
 /// The counters a resumed run needs besides the tensors.
@@ -282,11 +281,7 @@ impl Trainer {
             }
             self.counters.ema_updates = self.ema.updates;
             let net = self.ema_network()?;
-            let total = val.len();
-            let val_result = validate(&net, val, &ValOptions::val_py(self.cfg.imgsz), &|d| {
-                let _ = (d, total);
-            });
-            monitor.validating(total, total);
+            let val_result = validate(&net, val, &ValOptions::val_py(self.cfg.imgsz), &|_| {});
             let fit = fitness(&val_result);
             let best = fit >= self.counters.best_fitness;
             if best {

@@ -23,7 +23,12 @@ pub fn run(args: ValArgs) -> Result<()> {
         iou: args.iou,
         ..ValOptions::val_py(imgsz)
     };
-    let r = validate(&net, &split.samples, &options, &|_| {});
+    let bar = indicatif::ProgressBar::new(split.samples.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template("val {bar:40} {pos}/{len} images ({per_sec})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let r = validate(&net, &split.samples, &options, &|done| bar.set_position(done as u64));
+    bar.finish_and_clear();
     if r.labels == 0 {
         return Err(BadInput(format!(
             "{}: the val split holds no labelled objects",
