@@ -32,17 +32,43 @@ impl LossConfig {
     /// hyp.scratch-low (box 0.05, cls 0.5, obj 1.0, anchor_t 4) scaled as train.py does for `nl`
     /// levels, `nc` classes and image size `imgsz`.
     pub fn scratch_low(nl: usize, nc: usize, imgsz: usize) -> LossConfig {
+        LossConfig::scaled(&LossGains::default(), nl, nc, imgsz)
+    }
+
+    /// The gains of a hyp file scaled as train.py scales them for `nl` levels, `nc` classes
+    /// and image size `imgsz`.
+    pub fn scaled(g: &LossGains, nl: usize, nc: usize, imgsz: usize) -> LossConfig {
         let levels = 3.0 / nl as f64;
         LossConfig {
-            box_gain: 0.05 * levels,
-            cls_gain: 0.5 * nc as f64 / 80.0 * levels,
-            obj_gain: 1.0 * (imgsz as f64 / 640.0).powi(2) * levels,
-            anchor_t: 4.0,
+            box_gain: g.box_gain * levels,
+            cls_gain: g.cls_gain * nc as f64 / 80.0 * levels,
+            obj_gain: g.obj_gain * (imgsz as f64 / 640.0).powi(2) * levels,
+            anchor_t: g.anchor_t,
             balance: if nl == 3 {
                 vec![4.0, 1.0, 0.4]
             } else {
                 vec![4.0, 1.0, 0.25, 0.06, 0.02]
             },
+        }
+    }
+}
+
+/// A hyp file's loss gains before train.py's scaling (hyp.scratch-low's by default).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossGains {
+    pub box_gain: f64,
+    pub cls_gain: f64,
+    pub obj_gain: f64,
+    pub anchor_t: f64,
+}
+
+impl Default for LossGains {
+    fn default() -> Self {
+        LossGains {
+            box_gain: 0.05,
+            cls_gain: 0.5,
+            obj_gain: 1.0,
+            anchor_t: 4.0,
         }
     }
 }

@@ -698,6 +698,9 @@ pub struct TrainArgs {
     /// Initial weights (safetensors, PyTorch names); random initialisation without.
     #[arg(long, value_name = "INIT.safetensors")]
     pub weights: Option<PathBuf>,
+    /// A yolov5 hyperparameter file (default: hyp.scratch-low's values).
+    #[arg(long, value_name = "HYP.yaml")]
+    pub hyp: Option<PathBuf>,
     #[arg(long, default_value_t = 300)]
     pub epochs: usize,
     #[arg(long, default_value_t = 16)]

@@ -198,6 +198,12 @@ fn bad_datasets_are_reported_not_panicked_on() {
         let err = String::from_utf8_lossy(&r.stderr);
         assert!(err.contains(needle), "{err}");
     }
+    let hyp = tmp.path().join("hyp.yaml");
+    std::fs::write(&hyp, "lr0: 0.01\nmixup: 0.2\n").unwrap();
+    let r = train(&data, &out, &["--epochs", "1", "--hyp", hyp.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("hyp.yaml") && err.contains("mixup"), "{err}");
     let missing = tmp.path().join("nope.yaml");
     let r = train(&missing, &out, &["--epochs", "1"]);
     assert_eq!(r.status.code(), Some(2));

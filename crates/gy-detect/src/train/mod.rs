@@ -9,6 +9,7 @@ pub mod carafe_grad;
 pub mod conv_grad;
 pub mod data;
 pub mod graph;
+pub mod hyp;
 mod kernels;
 pub mod loss_grad;
 pub mod model;

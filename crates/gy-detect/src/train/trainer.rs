@@ -14,7 +14,7 @@ use super::model::TrainModel;
 use super::optim::{Ema, OptimHyp, Schedule, Sgd};
 use super::val::{validate, ValOptions, ValResult};
 use crate::arch::Architecture;
-use crate::loss::{LossConfig, LossValue, Target};
+use crate::loss::{LossConfig, LossGains, LossValue, Target};
 use crate::nn::{Network, Weights, WeightsError};
 use rand::seq::SliceRandom;
 use rayon::prelude::*;
@@ -37,6 +37,7 @@ pub struct TrainConfig {
     pub out: PathBuf,
     pub hyp: Hyp,
     pub optim: OptimHyp,
+    pub loss: LossGains,
     /// Stop after this many epochs of this invocation, as an interruption would.
     pub stop_after: Option<usize>,
 }
@@ -124,7 +125,7 @@ impl Trainer {
             batches_per_epoch,
         };
         let sgd = Sgd::new(&model.params, schedule.weight_decay());
-        let loss_cfg = LossConfig::scratch_low(model.arch.anchors.len(), model.arch.nc, cfg.imgsz);
+        let loss_cfg = LossConfig::scaled(&cfg.loss, model.arch.anchors.len(), model.arch.nc, cfg.imgsz);
         Trainer {
             ema: Ema::new(&model.params),
             model,
@@ -281,7 +282,11 @@ impl Trainer {
             }
             self.counters.ema_updates = self.ema.updates;
             let net = self.ema_network()?;
-            let val_result = validate(&net, val, &ValOptions::val_py(self.cfg.imgsz), &|_| {});
+            let options = ValOptions {
+                loss: self.cfg.loss,
+                ..ValOptions::val_py(self.cfg.imgsz)
+            };
+            let val_result = validate(&net, val, &options, &|_| {});
             let fit = fitness(&val_result);
             let best = fit >= self.counters.best_fitness;
             if best {

@@ -5,7 +5,7 @@
 
 use super::data::Sample;
 use crate::detector::{decode, letterbox, non_max_suppression, Detection};
-use crate::loss::{compute_loss, LevelOutput, LossConfig, Target};
+use crate::loss::{compute_loss, LevelOutput, LossConfig, LossGains, Target};
 use crate::metrics::{evaluate, Box2, Label, MapMetrics, Prediction};
 use crate::nn::Network;
 use rayon::prelude::*;
@@ -16,6 +16,8 @@ pub struct ValOptions {
     pub conf: f32,
     pub iou: f32,
     pub max_det: usize,
+    /// Gains of the validation losses (the training run's).
+    pub loss: LossGains,
 }
 
 impl ValOptions {
@@ -26,6 +28,7 @@ impl ValOptions {
             conf: 0.001,
             iou: 0.6,
             max_det: 300,
+            loss: LossGains::default(),
         }
     }
 }
@@ -80,7 +83,7 @@ pub fn validate(
     progress: &(dyn Fn(usize) + Sync),
 ) -> ValResult {
     let nl = net.arch.anchors.len();
-    let loss_cfg = LossConfig::scratch_low(nl, net.arch.nc, options.imgsz);
+    let loss_cfg = LossConfig::scaled(&options.loss, nl, net.arch.nc, options.imgsz);
     let anchors: Vec<Vec<[f64; 2]>> = net
         .arch
         .anchors

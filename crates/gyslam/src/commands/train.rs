@@ -5,9 +5,8 @@
 use crate::cli::{TrainArgs, TrainDevice};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
-use gy_detect::train::augment::Hyp;
 use gy_detect::train::data::{load_split, DataConfig};
-use gy_detect::train::optim::OptimHyp;
+use gy_detect::train::hyp::{parse_hyp, HypFile};
 use gy_detect::train::trainer::{BatchReport, EpochReport, Monitor, TrainConfig, Trainer};
 use gy_detect::{Architecture, ModelConfig};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -95,6 +94,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
 
 fn train(args: TrainArgs) -> Result<()> {
     let data = DataConfig::load(&args.data).map_err(|e| BadInput(e.to_string()))?;
+    let hyp = match &args.hyp {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| BadInput(format!("{}: {e}", p.display())))?;
+            parse_hyp(p, &text).map_err(BadInput)?
+        }
+        None => HypFile::default(),
+    };
     let cfg = ModelConfig::load(&args.model).map_err(|e| BadInput(e.to_string()))?;
     let arch = Architecture::from_config(&cfg, Some(data.nc)).map_err(|e| BadInput(e.to_string()))?;
     let load = |name: &str, dir: &std::path::Path| -> Result<_> {
@@ -129,8 +135,9 @@ fn train(args: TrainArgs) -> Result<()> {
         imgsz: args.imgsz,
         seed: args.seed,
         out: args.out.clone(),
-        hyp: Hyp::scratch_low(),
-        optim: OptimHyp::scratch_low(),
+        hyp: hyp.augment,
+        optim: hyp.optim,
+        loss: hyp.loss,
         stop_after: args.stop_after,
     };
     let mut trainer = Trainer::new(config, arch, train_split.samples.len());
