@@ -695,7 +695,8 @@ pub struct TrainArgs {
     /// A shipped model name or a YOLOv5 model YAML file (nc is taken from the data).
     #[arg(long, value_name = "NAME|CFG.yaml", default_value = "gy")]
     pub model: String,
-    /// Initial weights (safetensors, PyTorch names); random initialisation without.
+    /// Initial weights (safetensors, PyTorch names): the tensors whose names and shapes fit are
+    /// copied (as train.py does); random initialisation without.
     #[arg(long, value_name = "INIT.safetensors")]
     pub weights: Option<PathBuf>,
     /// A yolov5 hyperparameter file (default: hyp.scratch-low's values).

@@ -88,6 +88,29 @@ fn a_run_writes_results_checkpoints_and_validates() {
     let j: Value = serde_json::from_slice(&v.stdout).unwrap();
     assert!(j["map50"].as_f64().unwrap() >= 0.0 && j["map"].as_f64().unwrap() <= j["map50"].as_f64().unwrap());
     assert_eq!(j["per_class"].as_array().unwrap().len(), 3);
+    // Fine-tuning from the run's weights: every tensor fits; weights of another model do not.
+    let fine = tmp.path().join("fine");
+    let r = train(
+        &data,
+        &fine,
+        &[
+            "--epochs",
+            "1",
+            "--weights",
+            out.join("last.safetensors").to_str().unwrap(),
+        ],
+    );
+    ok(&r);
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("transferred"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let foreign = tmp.path().join("foreign.safetensors");
+    gy_detect::nn::Weights::save(&foreign, &[("x.weight", vec![2], &[1.0, 2.0])]).unwrap();
+    let r = train(&data, &fine, &["--epochs", "1", "--weights", foreign.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("no tensor fits"));
     // The detector reads the trained weights.
     let img = std::fs::read_dir(tmp.path().join("data/images/val"))
         .unwrap()

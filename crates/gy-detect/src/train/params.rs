@@ -109,30 +109,25 @@ impl ParamStore {
             .chain(self.buffers.iter().map(|b| &b.value))
     }
 
-    /// Copy in every tensor of `w` (names and shapes must all fit; the first mismatches are
-    /// listed).
-    pub fn load_from(&mut self, w: &dyn ParamSource) -> Result<(), WeightsError> {
-        let mut problems = Vec::new();
-        let mut load = |name: &str, shape: &[usize], dst: &mut Vec<f32>| match w.tensor(name, shape) {
-            Ok(v) => *dst = v,
-            Err(e) => problems.push(e.to_string()),
+    /// yolov5's `intersect_dicts`: copy in the tensors of `w` whose names and shapes fit (e.g.
+    /// all but the Detect convolutions of weights trained for another class count). Returns
+    /// (tensors copied, tensors in this store).
+    pub fn load_matching(&mut self, w: &Weights) -> (usize, usize) {
+        let mut copied = 0;
+        let total = self.params.len() + self.buffers.len();
+        let mut take = |name: &str, shape: &[usize], dst: &mut Vec<f32>| {
+            if let Ok(v) = w.get(name, shape) {
+                dst.copy_from_slice(v);
+                copied += 1;
+            }
         };
         for p in &mut self.params {
-            load(&p.name, &p.shape, &mut p.value);
+            take(&p.name, &p.shape, &mut p.value);
         }
         for b in &mut self.buffers {
-            load(&b.name, &b.shape, &mut b.value);
+            take(&b.name, &b.shape, &mut b.value);
         }
-        if problems.is_empty() {
-            Ok(())
-        } else {
-            let n = problems.len();
-            problems.truncate(5);
-            Err(WeightsError::Mismatch(format!(
-                "{n} tensor(s) do not fit, first: {}",
-                problems.join("; ")
-            )))
-        }
+        (copied, total)
     }
 
     pub fn save(&self, path: &Path, metadata: &BTreeMap<String, String>) -> Result<(), WeightsError> {

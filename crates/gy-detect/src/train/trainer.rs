@@ -143,11 +143,18 @@ impl Trainer {
         }
     }
 
-    /// Start from given weights (a pretrained or earlier model): every tensor must fit.
-    pub fn load_initial(&mut self, w: &Weights) -> Result<(), TrainError> {
-        self.model.params.load_from(w)?;
+    /// Start from given weights (a pretrained or earlier model), as train.py does: the tensors
+    /// whose names and shapes fit are copied (Detect's differ when the class count does).
+    /// Returns (copied, total); none copied is an error.
+    pub fn load_initial(&mut self, w: &Weights) -> Result<(usize, usize), TrainError> {
+        let (copied, total) = self.model.params.load_matching(w);
+        if copied == 0 {
+            return Err(TrainError::Weights(WeightsError::Mismatch(
+                "no tensor fits this model (names and shapes as yolov5's state dict)".into(),
+            )));
+        }
         self.ema = Ema::new(&self.model.params);
-        Ok(())
+        Ok((copied, total))
     }
 
     pub fn next_epoch(&self) -> usize {

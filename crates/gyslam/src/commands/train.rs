@@ -146,9 +146,10 @@ fn train(args: TrainArgs) -> Result<()> {
         eprintln!("resuming at epoch {}", trainer.next_epoch() + 1);
     } else if let Some(w) = &args.weights {
         let weights = gy_detect::nn::Weights::load(w).map_err(|e| BadInput(e.to_string()))?;
-        trainer
+        let (copied, total) = trainer
             .load_initial(&weights)
             .map_err(|e| BadInput(format!("{}: {e}", w.display())))?;
+        eprintln!("transferred {copied}/{total} tensors from {}", w.display());
     }
     let bar = ProgressBar::new(1).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]")
