@@ -7,7 +7,19 @@ mod exit;
 
 use clap::Parser;
 
+/// Let a closed pipe end the process quietly (`gyslam ... | head`), as Unix tools do, instead
+/// of `println!` panicking on the broken pipe: Rust ignores SIGPIPE by default.
+#[cfg(unix)]
+fn default_sigpipe() {
+    // SAFETY: restoring the default disposition of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() {
+    #[cfg(unix)]
+    default_sigpipe();
     let cli = cli::Cli::parse();
     let result = match cli.command {
         cli::Command::Eval { metric } => commands::eval::run(metric),
