@@ -168,12 +168,12 @@ pub fn ciou(b1: [f64; 4], b2: [f64; 4]) -> f64 {
     iou - (rho2 / c2 + v * alpha)
 }
 
-fn sigmoid(x: f64) -> f64 {
+pub(crate) fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
 
 /// `BCEWithLogits(x, y)` for one element, in its numerically stable form.
-fn bce_with_logits(x: f64, y: f64) -> f64 {
+pub(crate) fn bce_with_logits(x: f64, y: f64) -> f64 {
     x.max(0.0) - x * y + (-x.abs()).exp().ln_1p()
 }
 
@@ -185,6 +185,19 @@ pub struct LossValue {
     pub lobj: f64,
     pub lcls: f64,
     pub total: f64,
+}
+
+impl LossValue {
+    /// The summed components with the gains applied, and their total times the batch size.
+    pub(crate) fn with_gains(lbox: f64, lobj: f64, lcls: f64, config: &LossConfig, bs: usize) -> LossValue {
+        let (lbox, lobj, lcls) = (lbox * config.box_gain, lobj * config.obj_gain, lcls * config.cls_gain);
+        LossValue {
+            lbox,
+            lobj,
+            lcls,
+            total: (lbox + lobj + lcls) * bs as f64,
+        }
+    }
 }
 
 /// ComputeLoss's forward pass on one batch.
@@ -237,11 +250,5 @@ pub fn compute_loss(
         }
         lobj += obj_sum / tobj.len() as f64 * config.balance[level];
     }
-    let (lbox, lobj, lcls) = (lbox * config.box_gain, lobj * config.obj_gain, lcls * config.cls_gain);
-    LossValue {
-        lbox,
-        lobj,
-        lcls,
-        total: (lbox + lobj + lcls) * bs as f64,
-    }
+    LossValue::with_gains(lbox, lobj, lcls, config, bs)
 }

@@ -22,6 +22,18 @@ pub struct ConvGeom {
 }
 
 impl ConvGeom {
+    /// The convolution without the input size, as the inference engine describes it.
+    pub fn shape(&self) -> ConvShape {
+        ConvShape {
+            c1: self.c1,
+            c2: self.c2,
+            k: self.k,
+            s: self.s,
+            p: self.p,
+            g: self.g,
+        }
+    }
+
     #[inline(always)]
     pub fn ho(&self) -> usize {
         (self.h + 2 * self.p - self.k) / self.s + 1
@@ -246,14 +258,7 @@ fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, 
 pub fn forward(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &ConvGeom) -> Batch {
     let (ho, wo) = (geom.ho(), geom.wo());
     let conv = Conv::new(
-        ConvShape {
-            c1: geom.c1,
-            c2: geom.c2,
-            k: geom.k,
-            s: geom.s,
-            p: geom.p,
-            g: geom.g,
-        },
+        geom.shape(),
         w.to_vec(),
         bias.map_or_else(|| vec![0.0; geom.c2], <[f32]>::to_vec),
         Act::None,

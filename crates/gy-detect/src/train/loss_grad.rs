@@ -5,7 +5,7 @@
 //! `torch.no_grad()`); the objectness target (the CIoU) is detached too.
 
 use super::graph::Batch;
-use crate::loss::{build_targets, LossConfig, LossValue, Target};
+use crate::loss::{bce_with_logits, build_targets, sigmoid, LossConfig, LossValue, Target};
 
 /// A value with its derivatives with respect to the four box logits.
 #[derive(Debug, Clone, Copy)]
@@ -125,14 +125,6 @@ fn box_ciou(logits: [f64; 4], anchor: [f64; 2], target: [f64; 4], alpha: Option<
     ciou_dual([px, py, pw, ph], target, alpha)
 }
 
-fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-fn bce_with_logits(x: f64, y: f64) -> f64 {
-    x.max(0.0) - x * y + (-x.abs()).exp().ln_1p()
-}
-
 /// The loss of a batch and `d total / d output` for every head level, in the head's layout
 /// (`n x (na * no) x ny x nx`). `anchors` are per level in grid units.
 pub fn loss_and_grad(
@@ -205,16 +197,7 @@ pub fn loss_and_grad(
         lobj += obj_sum / tobj.len() as f64 * config.balance[level];
         grads.push(grad);
     }
-    let (lbox, lobj, lcls) = (lbox * config.box_gain, lobj * config.obj_gain, lcls * config.cls_gain);
-    (
-        LossValue {
-            lbox,
-            lobj,
-            lcls,
-            total: (lbox + lobj + lcls) * bs as f64,
-        },
-        grads,
-    )
+    (LossValue::with_gains(lbox, lobj, lcls, config, bs), grads)
 }
 
 #[cfg(test)]

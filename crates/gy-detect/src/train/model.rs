@@ -173,6 +173,15 @@ pub fn head_strides(arch: &Architecture) -> Vec<f64> {
     (0..arch.anchors.len()).map(|k| 8.0 * 2f64.powi(k as i32)).collect()
 }
 
+/// The YAML's pixel anchors per level divided by the level's stride.
+pub fn grid_anchors(arch: &Architecture) -> Vec<Vec<[f64; 2]>> {
+    arch.anchors
+        .iter()
+        .zip(head_strides(arch))
+        .map(|(a, s)| a.chunks(2).map(|p| [p[0] / s, p[1] / s]).collect())
+        .collect()
+}
+
 impl TrainModel {
     /// A freshly initialised model (seeded), with Detect's anchors as a buffer in pixels.
     pub fn new(arch: Architecture, seed: u64) -> TrainModel {
@@ -209,12 +218,7 @@ impl TrainModel {
 
     /// Anchors per level in grid units, as the loss wants them.
     pub fn grid_anchors(&self) -> Vec<Vec<[f64; 2]>> {
-        self.arch
-            .anchors
-            .iter()
-            .zip(head_strides(&self.arch))
-            .map(|(a, s)| a.chunks(2).map(|p| [p[0] / s, p[1] / s]).collect())
-            .collect()
+        grid_anchors(&self.arch)
     }
 
     /// Record a forward pass of `images` (n x 3 x H x W, RGB in 0..1) and return the head outputs.

@@ -98,7 +98,6 @@ struct Counters {
     next_epoch: usize,
     ni: usize,
     last_opt_step: i64,
-    ema_updates: u64,
     best_fitness: f64,
 }
 
@@ -136,7 +135,6 @@ impl Trainer {
                 next_epoch: 0,
                 ni: 0,
                 last_opt_step: -1,
-                ema_updates: 0,
                 best_fitness: 0.0,
             },
             cfg,
@@ -287,7 +285,6 @@ impl Trainer {
                     targets: targets.len(),
                 });
             }
-            self.counters.ema_updates = self.ema.updates;
             let net = self.ema_network()?;
             let options = ValOptions {
                 loss: self.cfg.loss,
@@ -373,7 +370,7 @@ impl Trainer {
             ("next_epoch", c.next_epoch.to_string()),
             ("ni", c.ni.to_string()),
             ("last_opt_step", c.last_opt_step.to_string()),
-            ("ema_updates", c.ema_updates.to_string()),
+            ("ema_updates", self.ema.updates.to_string()),
             ("best_fitness", format!("{:e}", c.best_fitness)),
             ("epochs", self.cfg.epochs.to_string()),
             ("batch", self.cfg.batch.to_string()),
@@ -449,10 +446,9 @@ impl Trainer {
             next_epoch: num("next_epoch")? as usize,
             ni: num("ni")? as usize,
             last_opt_step: num("last_opt_step")? as i64,
-            ema_updates: num("ema_updates")? as u64,
             best_fitness: num("best_fitness")?,
         };
-        self.ema.updates = self.counters.ema_updates;
+        self.ema.updates = num("ema_updates")? as u64;
         // The epoch count may be raised on resume (train longer); the schedule follows it.
         self.schedule.epochs = self.cfg.epochs;
         if self.counters.next_epoch >= self.cfg.epochs {

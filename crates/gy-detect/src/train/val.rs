@@ -84,16 +84,7 @@ pub fn validate(
 ) -> ValResult {
     let nl = net.arch.anchors.len();
     let loss_cfg = LossConfig::scaled(&options.loss, nl, net.arch.nc, options.imgsz);
-    let anchors: Vec<Vec<[f64; 2]>> = net
-        .arch
-        .anchors
-        .iter()
-        .enumerate()
-        .map(|(k, a)| {
-            let s = 8.0 * 2f64.powi(k as i32);
-            a.chunks(2).map(|p| [p[0] / s, p[1] / s]).collect()
-        })
-        .collect();
+    let anchors = super::model::grid_anchors(&net.arch);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let per_image: Vec<(ImageResult, [f64; 3])> = samples
         .par_iter()
