@@ -39,6 +39,9 @@ pub struct Frame {
     /// Boxes of dynamic objects in this image, `x0 y0 x1 y1` pixels (features inside were
     /// filtered before extraction; keyframes keep the boxes for dense mapping).
     pub boxes: Vec<[f32; 4]>,
+    /// Keypoints the geometric motion check found on moving objects
+    /// ([`crate::motion_check`]): they neither constrain the pose nor become map points.
+    pub moved: Vec<bool>,
 }
 
 impl Frame {
@@ -80,6 +83,7 @@ impl Frame {
             outlier: vec![false; n],
             pose: None,
             boxes: Vec::new(),
+            moved: vec![false; n],
         }
     }
 

@@ -42,7 +42,7 @@ pub fn fuse(map: &mut Map, target: KeyFrameId, points: &[MapPointId], rig: &Rig)
         let ur = u - rig.bf / pc.z;
         let candidates = kf.grid.in_area(&kf.positions, u as f32, v as f32, radius as f32, |j| {
             let l = kf.keypoints[j].level as usize;
-            l + 1 >= level && l <= level
+            l + 1 >= level && l <= level && !kf.moved[j]
         });
         let mut best = (usize::MAX, u32::MAX);
         for j in candidates {

@@ -5,6 +5,7 @@
 //! - [`Map`]: keyframes and map points by id, covisibility graph, spanning tree.
 //! - [`Tracker`]: motion model / reference keyframe / local map tracking, pose optimisation,
 //!   keyframe decision, recovery and new maps when lost.
+//! - [`MotionCheck`]: keypoints on moving objects found by depth against an earlier frame.
 //! - [`LocalMapping`]: keyframe insertion, point and keyframe culling.
 //! - [`Trajectory`](trajectory::FramePoses): every frame's pose, relative to its reference
 //!   keyframe as ORB-SLAM stores it, for the TUM trajectory file.
@@ -14,6 +15,7 @@ pub mod fusion;
 pub mod local_mapping;
 pub mod map;
 pub mod mapper;
+pub mod motion_check;
 pub mod optimize;
 pub mod relocalisation;
 pub mod rig;
@@ -26,6 +28,7 @@ pub use frame::{DepthView, Frame};
 pub use local_mapping::{LocalMapping, LocalMappingOptions};
 pub use map::{KeyFrame, KeyFrameId, Map, MapPoint, MapPointId};
 pub use mapper::{Mapper, MappingStats, SharedMap};
+pub use motion_check::{MotionCheck, MotionCheckParams};
 pub use rig::Rig;
 pub use tracking::{TrackOutcome, TrackState, Tracker, TrackingParams};
 pub use trajectory::FramePoses;

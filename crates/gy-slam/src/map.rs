@@ -65,6 +65,8 @@ pub struct KeyFrame {
     pub parent: Option<KeyFrameId>,
     /// The dynamic-object boxes of this keyframe (for the dense mapping thread), `x0 y0 x1 y1`.
     pub boxes: Vec<[f32; 4]>,
+    /// Keypoints on moving objects by the motion check: never matched to or made map points.
+    pub moved: Vec<bool>,
 }
 
 impl KeyFrame {
@@ -84,6 +86,7 @@ impl KeyFrame {
             covisibility: Vec::new(),
             parent: None,
             boxes: frame.boxes.clone(),
+            moved: frame.moved.clone(),
         }
     }
 

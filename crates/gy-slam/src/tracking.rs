@@ -8,12 +8,13 @@ use std::collections::{HashMap, HashSet};
 
 use gy_geom::Se3;
 
-use crate::frame::Frame;
+use crate::frame::{DepthView, Frame};
 use std::sync::{Arc, RwLock};
 
 use crate::local_mapping::LocalMappingOptions;
 use crate::map::{KeyFrame, KeyFrameId, Map, MapPointId};
 use crate::mapper::{Mapper, MappingStats, SharedMap};
+use crate::motion_check::{MotionCheck, MotionCheckParams};
 use crate::optimize::{optimize_pose, PoseObservation};
 use crate::rig::Rig;
 use crate::search::{predict_in_view, search_from_last_frame, search_keyframe, search_local_points};
@@ -31,6 +32,9 @@ pub struct TrackingParams {
     pub local_window: f64,
     /// Frames of failed tracking after which a new map is started.
     pub lost_frames_before_new_map: u64,
+    /// The geometric motion check of keypoints ([`crate::motion_check`]; beyond ORB-SLAM),
+    /// used by [`Tracker::track_checked`]; `None`: off.
+    pub motion_check: Option<MotionCheckParams>,
 }
 
 impl TrackingParams {
@@ -41,6 +45,7 @@ impl TrackingParams {
             motion_window: 15.0,
             local_window: 3.0,
             lost_frames_before_new_map: fps.round().max(1.0) as u64,
+            motion_check: None,
         }
     }
 }
@@ -85,6 +90,10 @@ pub struct Tracker {
     local_keyframes: Vec<KeyFrameId>,
     local_points: Vec<MapPointId>,
     inliers: usize,
+    motion_check: Option<MotionCheck>,
+    /// Keypoints the motion check found moving, and how many of them had been matched.
+    pub moved_keypoints: usize,
+    pub moved_matches: usize,
 }
 
 impl Tracker {
@@ -97,6 +106,7 @@ impl Tracker {
         } else {
             Mapper::inline(options)
         };
+        let motion_check = params.motion_check.map(|p| MotionCheck::new(rig.camera, p));
         Tracker {
             rig,
             params,
@@ -113,6 +123,9 @@ impl Tracker {
             local_keyframes: Vec::new(),
             local_points: Vec::new(),
             inliers: 0,
+            motion_check,
+            moved_keypoints: 0,
+            moved_matches: 0,
         }
     }
 
@@ -131,9 +144,23 @@ impl Tracker {
     }
 
     pub fn track(&mut self, frame: Frame) -> TrackOutcome {
+        self.track_checked(frame, None)
+    }
+
+    /// Track a frame whose depth image is at hand: with the motion check on
+    /// ([`TrackingParams::motion_check`]), keypoints on moving objects are found against the
+    /// depth of an earlier frame and left out of the pose and the map.
+    pub fn track_checked(&mut self, frame: Frame, depth: Option<DepthView>) -> TrackOutcome {
         let shared = Arc::clone(&self.map);
         let mut map = shared.write().unwrap_or_else(|poisoned| poisoned.into_inner());
-        self.track_with(&mut map, frame)
+        let outcome = self.track_with(&mut map, frame);
+        if let Some(check) = self.motion_check.as_mut() {
+            match (outcome.pose, depth) {
+                (Some(pose), Some(depth)) => check.push(pose, depth),
+                _ => check.clear(),
+            }
+        }
+        outcome
     }
 
     fn track_with(&mut self, map: &mut Map, mut frame: Frame) -> TrackOutcome {
@@ -144,6 +171,7 @@ impl Tracker {
         let tracked = self.track_frame(map, &mut frame);
         let mut new_keyframe = None;
         if tracked {
+            self.discard_moved(map, &mut frame);
             if let Some(last) = &self.last_frame {
                 let (cur, prev) = (frame.pose.expect("tracked"), last.pose);
                 self.velocity = prev.map(|p| {
@@ -279,6 +307,46 @@ impl Tracker {
         }
         let start = self.last_frame.as_ref().and_then(|f| f.pose).unwrap_or(kf.pose);
         self.optimise_and_discard(map, frame, &start) >= 10
+    }
+
+    /// The motion check on a tracked frame: keypoints on moving objects lose their matches,
+    /// and if any of those counted, the pose is optimised again without them.
+    fn discard_moved(&mut self, map: &mut Map, frame: &mut Frame) {
+        let (Some(check), Some(pose)) = (self.motion_check.as_ref(), frame.pose) else {
+            return;
+        };
+        frame.moved = check.moved(frame, &pose);
+        let mut dropped = 0;
+        for i in 0..frame.len() {
+            if !frame.moved[i] {
+                continue;
+            }
+            self.moved_keypoints += 1;
+            if let Some(p) = frame.points[i].take() {
+                self.moved_matches += 1;
+                if !frame.outlier[i] {
+                    dropped += 1;
+                    if let Some(mp) = map.point_mut(p) {
+                        mp.found = mp.found.saturating_sub(1);
+                    }
+                }
+            }
+            frame.outlier[i] = false;
+        }
+        if dropped > 0 {
+            let (indices, observations) = self.observations(map, frame);
+            let result = optimize_pose(&pose, &observations, &self.rig);
+            frame.pose = Some(result.pose);
+            let mut inliers = 0;
+            for (&i, &inlier) in indices.iter().zip(&result.inliers) {
+                frame.outlier[i] = !inlier;
+                if inlier {
+                    let p = frame.points[i].expect("an observation has a point");
+                    inliers += map.point(p).is_some_and(|mp| !mp.observations.is_empty()) as usize;
+                }
+            }
+            self.inliers = inliers;
+        }
     }
 
     /// Lost: relocalise against the whole map (candidate keyframes, RANSAC, pose
@@ -475,6 +543,9 @@ impl Tracker {
         by_depth.sort_by(|&a, &b| frame.depth[a].total_cmp(&frame.depth[b]).then(a.cmp(&b)));
         let mut points = 0;
         for i in by_depth {
+            if frame.moved[i] {
+                continue;
+            }
             let has_point = frame.points[i].is_some() && !frame.outlier[i];
             if !has_point {
                 if let Some(x) = frame.unproject(i, &pose, &self.rig) {

@@ -57,8 +57,9 @@ fn reprojects(kf: &KeyFrame, i: usize, x: &Vec3, rig: &Rig) -> bool {
 
 /// Pairs of free keypoints `(i in kf1, j in kf2)`.
 fn pair_keypoints(kf1: &KeyFrame, kf2: &KeyFrame, rig: &Rig) -> Vec<(usize, usize)> {
-    let free1: Vec<usize> = (0..kf1.points.len()).filter(|&i| kf1.points[i].is_none()).collect();
-    let free2: Vec<bool> = kf2.points.iter().map(Option::is_none).collect();
+    let free = |kf: &KeyFrame, i: usize| kf.points[i].is_none() && !kf.moved[i];
+    let free1: Vec<usize> = (0..kf1.points.len()).filter(|&i| free(kf1, i)).collect();
+    let free2: Vec<bool> = (0..kf2.points.len()).map(|j| free(kf2, j)).collect();
     let free2_list: Vec<usize> = (0..kf2.points.len()).filter(|&j| free2[j]).collect();
     // Epipolar geometry: x2^T E x1 = 0 with E = [t]x R for T21 = T2w * T1w^-1.
     let t21 = kf2.pose * kf1.pose.inverse();

@@ -625,6 +625,12 @@ pub struct RunArgs {
     /// boxes whose content moves, keeping still ones (`box-still`).
     #[arg(long, value_enum, default_value = "box")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
+    /// The geometric motion check (also without a detector): a keypoint that lies clearly in
+    /// front of what the depth image 20 tracked frames earlier saw at its place is on something
+    /// that moved there; it is left out of the pose and the map. On with `box-depth`, where it also
+    /// keeps, of the features inside boxes, only those whose depth agrees with that frame's.
+    #[arg(long)]
+    pub motion_check: bool,
     #[command(flatten)]
     pub dense: DenseArgs,
 }

@@ -267,7 +267,7 @@ fn simulate_walking(dir: &Path, frames: usize) {
 }
 
 #[test]
-fn boxes_from_labels_keep_walking_people_out_of_tracking() {
+fn boxes_from_labels_or_the_motion_check_keep_walking_people_out_of_tracking() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = tmp.path().join("seq");
     simulate_walking(&seq, 240);
@@ -283,6 +283,30 @@ fn boxes_from_labels_keep_walking_people_out_of_tracking() {
     assert!(s["frames_with_boxes"].as_u64().unwrap() > 100, "{s}");
     let (a, b) = (ate(&seq, &plain), ate(&seq, &filtered));
     assert!(b < 0.01 && b < a, "ATE without boxes {a} m, with {b} m");
+
+    // Without any detector, the geometric motion check finds the walkers' keypoints by depth
+    // and tracking improves too; in a static scene (below) it finds next to nothing.
+    let checked = tmp.path().join("check");
+    let r = run_in(
+        &seq,
+        &checked,
+        &["--detector", "none", "--motion-check", "--sequential"],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&checked);
+    let moved = s["motion_check"]["moved_keypoints"].as_u64().unwrap();
+    assert!(moved > 240, "{s}");
+    assert!(s["motion_check"]["moved_matches"].as_u64().unwrap() > 0, "{s}");
+    let c = ate(&seq, &checked);
+    assert!(c < a, "ATE without boxes {a} m, with the motion check {c} m");
+    assert!(stats(&plain).get("motion_check").is_none());
+
+    let (still, still_out) = (tmp.path().join("static"), tmp.path().join("static_out"));
+    simulate(&still, "xyz", 60);
+    let r = run_in(&still, &still_out, &["--motion-check", "--sequential", "--no-dense"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&still_out);
+    assert!(s["motion_check"]["moved_keypoints"].as_u64().unwrap() < 30, "{s}");
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! `gyslam bench slam`: the paper's comparison tables on a suite of sequences. Every sequence
 //! is run N times in every mode (`none`: plain RGB-D SLAM; `box`: GY-SLAM's filter; `box-depth`:
-//! the depth-separated filter) and evaluated as evo would (ATE: APE with SE(3) alignment; RPE:
+//! the depth-separated filter; `box-still`; any of them with `+check`: the geometric motion
+//! check as well) and evaluated as evo would (ATE: APE with SE(3) alignment; RPE:
 //! consecutive frames, no alignment, translation and rotation). Writes REPORT_DIR/report.md
 //! (Tables 7, 8, 9 and 12 in the paper's layout), one CSV per table, runs.csv with every run,
 //! and an ATE plot per sequence and mode.
@@ -19,33 +20,46 @@ use super::run_detections::DynamicFilter;
 use crate::cli::{BenchSlamArgs, RunArgs};
 use crate::exit::BadInput;
 
+/// A benchmark mode: the dynamic filter (`None`: no detector) and whether the geometric
+/// motion check runs too (`+check` after the name).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Mode {
-    None,
-    Box,
-    BoxDepth,
-    BoxStill,
+struct Mode {
+    filter: Option<DynamicFilter>,
+    check: bool,
 }
 
 impl Mode {
+    const NONE: Mode = Mode {
+        filter: None,
+        check: false,
+    };
+
     fn parse(s: &str) -> Result<Mode, BadInput> {
-        match s.trim() {
-            "none" => Ok(Mode::None),
-            "box" => Ok(Mode::Box),
-            "box-depth" => Ok(Mode::BoxDepth),
-            "box-still" => Ok(Mode::BoxStill),
-            other => Err(BadInput(format!(
-                "--modes: unknown mode `{other}` (none, box, box-depth, box-still)"
-            ))),
-        }
+        let s = s.trim();
+        let (base, check) = match s.strip_suffix("+check") {
+            Some(base) => (base, true),
+            None => (s, false),
+        };
+        let filter = match base {
+            "none" => None,
+            "box" => Some(DynamicFilter::Box),
+            "box-depth" => Some(DynamicFilter::BoxDepth),
+            "box-still" => Some(DynamicFilter::BoxStill),
+            _ => {
+                return Err(BadInput(format!(
+                    "--modes: unknown mode `{s}` (none, box, box-depth, box-still, each optionally with +check)"
+                )))
+            }
+        };
+        Ok(Mode { filter, check })
     }
 
-    fn name(self) -> &'static str {
-        match self {
-            Mode::None => "none",
-            Mode::Box => "box",
-            Mode::BoxDepth => "box-depth",
-            Mode::BoxStill => "box-still",
+    fn name(self) -> String {
+        let base = self.filter.map_or("none", DynamicFilter::name);
+        if self.check {
+            format!("{base}+check")
+        } else {
+            base.to_string()
         }
     }
 }
@@ -104,7 +118,7 @@ pub fn run(args: BenchSlamArgs) -> Result<()> {
                     sequence: seq.clone(),
                     settings: None,
                     out: out.clone(),
-                    detector: if mode == Mode::None {
+                    detector: if mode.filter.is_none() {
                         "none".into()
                     } else {
                         args.detector.clone()
@@ -114,11 +128,8 @@ pub fn run(args: BenchSlamArgs) -> Result<()> {
                     viewer: false,
                     max_frames: args.max_frames,
                     no_local_ba: false,
-                    dynamic_filter: match mode {
-                        Mode::BoxDepth => DynamicFilter::BoxDepth,
-                        Mode::BoxStill => DynamicFilter::BoxStill,
-                        Mode::None | Mode::Box => DynamicFilter::Box,
-                    },
+                    dynamic_filter: mode.filter.unwrap_or(DynamicFilter::Box),
+                    motion_check: mode.check,
                     dense: Default::default(),
                 };
                 let stats = bar
@@ -288,8 +299,8 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
             "table9_rpe_rot.csv",
         ),
     ];
-    let others: Vec<Mode> = modes.iter().copied().filter(|m| *m != Mode::None).collect();
-    let has_none = modes.contains(&Mode::None);
+    let others: Vec<Mode> = modes.iter().copied().filter(|m| *m != Mode::NONE).collect();
+    let has_none = modes.contains(&Mode::NONE);
     for (title, rmse, mean, file) in metrics {
         let mut header = vec!["sequence".to_string()];
         for m in modes {
@@ -314,7 +325,7 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
                     None => row.extend(["".to_string(), "".to_string()]),
                 }
             }
-            if let (true, Some(base)) = (has_none, cell(s, Mode::None)) {
+            if let (true, Some(base)) = (has_none, cell(s, Mode::NONE)) {
                 for &m in &others {
                     if let Some(c) = cell(s, m) {
                         row.push(format!("{:.1}", improvement(med(base, rmse), med(c, rmse))));
@@ -446,4 +457,30 @@ fn machine() -> String {
         })
         .unwrap_or_else(|| "unknown CPU".into());
     format!("{cores} cores, {model}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modes_parse_with_and_without_the_motion_check_and_keep_their_names() {
+        for name in [
+            "none",
+            "box",
+            "box-depth",
+            "box-still",
+            "none+check",
+            "box+check",
+            "box-still+check",
+        ] {
+            assert_eq!(Mode::parse(name).unwrap().name(), name);
+        }
+        let m = Mode::parse(" box+check ").unwrap();
+        assert_eq!((m.filter, m.check), (Some(DynamicFilter::Box), true));
+        assert_eq!(Mode::parse("none").unwrap(), Mode::NONE);
+        for bad in ["magic", "box+", "+check", "box+check+check"] {
+            assert!(Mode::parse(bad).is_err(), "{bad}");
+        }
+    }
 }

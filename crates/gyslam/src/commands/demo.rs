@@ -45,6 +45,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         max_frames: None,
         no_local_ba: false,
         dynamic_filter: super::run_detections::DynamicFilter::Box,
+        motion_check: false,
         dense: Default::default(),
     })?;
     println!("{}\n", serde_json::to_string(&stats)?);

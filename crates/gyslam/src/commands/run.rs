@@ -10,7 +10,9 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use gy_io::{SequenceOptions, Settings, Trajectory, TumSequence};
 use gy_orb::{Features, GrayImage, OrbExtractor, OrbParams};
-use gy_slam::{DepthView, Frame, FramePoses, LocalMappingOptions, Rig, TrackState, Tracker, TrackingParams};
+use gy_slam::{
+    DepthView, Frame, FramePoses, LocalMappingOptions, MotionCheckParams, Rig, TrackState, Tracker, TrackingParams,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -221,6 +223,12 @@ struct LocalMappingStats {
 }
 
 #[derive(Serialize)]
+struct MotionCheckStats {
+    moved_keypoints: usize,
+    moved_matches: usize,
+}
+
+#[derive(Serialize)]
 pub struct Stats {
     pub frames: usize,
     pub tracked: usize,
@@ -242,6 +250,9 @@ pub struct Stats {
     /// Frames the detector gave no boxes for (tracked without them).
     detection_failures: usize,
     frames_with_boxes: usize,
+    /// With `--motion-check`: keypoints found on moving objects, and how many had a match.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    motion_check: Option<MotionCheckStats>,
     /// `box-still`: boxes checked against an earlier frame, and those found still (unmasked).
     boxes_checked: usize,
     boxes_still: usize,
@@ -300,7 +311,12 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     let dense_options = run_dense::dense_options(&args.dense, rig.th_depth)?;
     let mut dense = (!args.no_dense).then(|| DenseMapper::new(rig.camera, dense_options, !args.sequential));
     let keep_rgb = dense.is_some();
-    let mut tracker = Tracker::new(rig, TrackingParams::new(settings.fps), options, !args.sequential);
+    let mut params = TrackingParams::new(settings.fps);
+    // `box-depth` lets features inside boxes through (background beside the object); the
+    // motion check is what keeps only the static ones among them, so it comes with the mode.
+    let motion_check = args.motion_check || (args.dynamic_filter == DynamicFilter::BoxDepth && !source.is_none());
+    params.motion_check = motion_check.then(MotionCheckParams::default);
+    let mut tracker = Tracker::new(rig, params, options, !args.sequential);
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
 
@@ -355,7 +371,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 };
                 let mut frame = Frame::new(p.index as u64, p.timestamp, features, view, &tracker.rig);
                 frame.boxes = p.boxes.clone();
-                let outcome = tracker.track(frame);
+                let outcome = tracker.track_checked(frame, Some(view));
                 track_ms.push(ms(start));
                 if check_still {
                     still.observe(outcome.pose, &depth, (w, h), &p.boxes);
@@ -480,6 +496,10 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         },
         detection_failures,
         frames_with_boxes,
+        motion_check: motion_check.then_some(MotionCheckStats {
+            moved_keypoints: tracker.moved_keypoints,
+            moved_matches: tracker.moved_matches,
+        }),
         boxes_checked,
         boxes_still,
         dense: dense_stats,
