@@ -145,6 +145,52 @@ fn gcd(a: usize, b: usize) -> usize {
 }
 
 impl Architecture {
+    /// Strides of the head levels: 8, 16, 32 (and 64 for a P6 model), as yolov5's Detect
+    /// levels P3, P4, P5(, P6) have them.
+    pub fn head_strides(&self) -> Vec<f64> {
+        (0..self.anchors.len()).map(|k| 8.0 * 2f64.powi(k as i32)).collect()
+    }
+
+    /// The anchors per level in grid units (pixels / stride), as yolov5's Detect buffer and
+    /// its loss hold them.
+    pub fn grid_anchors(&self) -> Vec<Vec<[f64; 2]>> {
+        self.anchors
+            .iter()
+            .zip(self.head_strides())
+            .map(|(a, s)| a.chunks(2).map(|p| [p[0] / s, p[1] / s]).collect())
+            .collect()
+    }
+
+    /// The anchors as the state dict's `model.N.anchors` holds them: levels x anchors x 2 in
+    /// grid units, flattened.
+    pub fn anchor_buffer(&self) -> Vec<f32> {
+        self.grid_anchors()
+            .iter()
+            .flatten()
+            .flat_map(|p| [p[0] as f32, p[1] as f32])
+            .collect()
+    }
+
+    /// Take the anchors from a state dict's `model.N.anchors` (grid units, flattened; the
+    /// length must be the model's): weights trained with autoanchor carry their own.
+    pub fn set_anchor_buffer(&mut self, buffer: &[f32]) {
+        let strides = self.head_strides();
+        let na = self.anchors.first().map_or(0, |a| a.len() / 2);
+        debug_assert_eq!(buffer.len(), strides.len() * na * 2);
+        for (k, (level, s)) in self.anchors.iter_mut().zip(strides).enumerate() {
+            for (j, v) in level.iter_mut().enumerate() {
+                *v = buffer[k * na * 2 + j] as f64 * s;
+            }
+        }
+    }
+
+    /// The state-dict name and shape of Detect's anchor buffer.
+    pub fn anchor_buffer_name(&self) -> Option<(String, Vec<usize>)> {
+        let det = self.layers.last()?;
+        let na = self.anchors.first().map_or(0, |a| a.len() / 2);
+        Some((format!("model.{}.anchors", det.index), vec![self.anchors.len(), na, 2]))
+    }
+
     /// Build from a model description; `nc` overrides the YAML's class count.
     pub fn from_config(cfg: &ModelConfig, nc: Option<usize>) -> Result<Architecture, DetectError> {
         let nc = nc.unwrap_or(cfg.nc);

@@ -729,6 +729,12 @@ pub struct TrainArgs {
     /// Seed of the initialisation, the shuffling and the augmentation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Keep the model's anchors as they are. By default (yolov5's AutoAnchor) a fresh run
+    /// checks their fit to the training boxes and, below 0.98 best possible recall, evolves
+    /// new ones (k-means + genetic refinement) and keeps them if they recall more; they are
+    /// saved in the checkpoints' `model.N.anchors`, which inference uses.
+    #[arg(long)]
+    pub noautoanchor: bool,
     /// Stop after this many epochs as if interrupted (tests of --resume).
     #[arg(long, hide = true)]
     pub stop_after: Option<usize>,

@@ -397,8 +397,16 @@ pub struct Network {
 }
 
 impl Network {
-    /// Build with weights; BatchNorm is folded into the convolutions here.
-    pub fn new(arch: Architecture, weights: &dyn ParamSource) -> Result<Network, WeightsError> {
+    /// Build with weights; BatchNorm is folded into the convolutions here. Anchors come from
+    /// the weights' Detect buffer where they have one (yolov5 keeps autoanchor's there), else
+    /// from the architecture.
+    pub fn new(mut arch: Architecture, weights: &dyn ParamSource) -> Result<Network, WeightsError> {
+        if let Some(buffer) = arch
+            .anchor_buffer_name()
+            .and_then(|(name, shape)| weights.anchors(&name, &shape))
+        {
+            arch.set_anchor_buffer(&buffer);
+        }
         let loader = Loader {
             w: weights,
             eps: BN_EPS,

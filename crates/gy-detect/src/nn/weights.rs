@@ -25,11 +25,21 @@ pub trait ParamSource {
     fn bn_eps(&self) -> Option<f32> {
         None
     }
+
+    /// Detect's anchor buffer `name` (grid units) if the weights hold one of `shape`: weights
+    /// trained with autoanchor decode with their own anchors, not the YAML's.
+    fn anchors(&self, _name: &str, _shape: &[usize]) -> Option<Vec<f32>> {
+        None
+    }
 }
 
 impl ParamSource for Weights {
     fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError> {
         self.get(name, shape).map(|v| v.to_vec())
+    }
+
+    fn anchors(&self, name: &str, shape: &[usize]) -> Option<Vec<f32>> {
+        self.tensor(name, shape).ok()
     }
 
     fn bn_eps(&self) -> Option<f32> {

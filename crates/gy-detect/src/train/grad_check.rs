@@ -256,6 +256,34 @@ fn train_model_in_eval_mode_equals_the_inference_network() {
 
 /// The whole GY network in training mode: the directional derivative along the gradient equals
 /// the gradient's squared norm.
+/// Anchors travel with the weights: evolved ones (AutoAnchor) are written to the Detect
+/// buffer, and the inference network decodes with the buffer's, not the YAML's.
+#[test]
+fn evolved_anchors_reach_the_inference_network_through_the_weights() {
+    let mut model = TrainModel::new(arch("gy"), 1);
+    let yaml = arch("gy").anchors;
+    assert_eq!(Network::new(arch("gy"), &model.params).unwrap().arch.anchors, yaml);
+    let evolved = vec![
+        vec![12.0, 9.0, 20.0, 24.0, 40.0, 18.0],
+        vec![36.0, 70.0, 80.0, 40.0, 64.0, 128.0],
+        vec![120.0, 96.0, 160.0, 210.0, 400.0, 300.0],
+    ];
+    model.set_anchors(evolved.clone());
+    assert_eq!(model.arch.anchors, evolved);
+    let (name, _) = model.arch.anchor_buffer_name().unwrap();
+    let buffer = &model.params.buffers[model.params.buffer(&name).unwrap()].value;
+    assert_eq!(buffer[..2], [1.5, 1.125], "grid units of the P3 level (stride 8)");
+    assert_eq!(buffer[buffer.len() - 2..], [12.5, 9.375], "and of P5 (stride 32)");
+    let net = Network::new(arch("gy"), &model.params).unwrap();
+    assert_eq!(net.arch.anchors, evolved);
+    // A state loaded back (resume) takes its anchors from the buffer too.
+    let mut fresh = TrainModel::new(arch("gy"), 1);
+    let b = fresh.params.buffer(&name).unwrap();
+    fresh.params.buffers[b].value = buffer.clone();
+    fresh.anchors_from_buffer();
+    assert_eq!(fresh.arch.anchors, evolved);
+}
+
 #[test]
 fn whole_network_gradient_is_the_directional_derivative() {
     for name in ["yolov5s", "gy"] {

@@ -1,10 +1,11 @@
 //! Training of the YOLOv5-family models: a tape of the modules' operations with hand-written
 //! gradients ([`graph`], [`conv_grad`]), the trainable model under yolov5's state-dict names
 //! ([`model`], [`params`]), the loss with its gradient ([`loss_grad`]), and yolov5's recipe
-//! around them: datasets ([`data`]), augmentation ([`augment`]), SGD, schedule and EMA
+//! around them: datasets ([`data`]), AutoAnchor ([`autoanchor`]), augmentation ([`augment`]), SGD, schedule and EMA
 //! ([`optim`]), validation ([`val`]) and the epoch loop with checkpoints ([`trainer`]).
 
 pub mod augment;
+pub mod autoanchor;
 pub mod carafe_grad;
 pub mod conv_grad;
 pub mod data;

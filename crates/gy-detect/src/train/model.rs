@@ -168,25 +168,11 @@ impl Builder<'_> {
     }
 }
 
-/// Strides of the head levels (8, 16, 32 for the shipped models).
-pub fn head_strides(arch: &Architecture) -> Vec<f64> {
-    (0..arch.anchors.len()).map(|k| 8.0 * 2f64.powi(k as i32)).collect()
-}
-
-/// The YAML's pixel anchors per level divided by the level's stride.
-pub fn grid_anchors(arch: &Architecture) -> Vec<Vec<[f64; 2]>> {
-    arch.anchors
-        .iter()
-        .zip(head_strides(arch))
-        .map(|(a, s)| a.chunks(2).map(|p| [p[0] / s, p[1] / s]).collect())
-        .collect()
-}
-
 impl TrainModel {
     /// A freshly initialised model (seeded), with Detect's anchors as a buffer in pixels.
     pub fn new(arch: Architecture, seed: u64) -> TrainModel {
         let mut params = ParamStore::default();
-        let strides = head_strides(&arch);
+        let strides = arch.head_strides();
         {
             let mut b = Builder {
                 p: &mut params,
@@ -198,27 +184,38 @@ impl TrainModel {
                 b.module(&format!("model.{}", l.index), &l.module, &strides);
             }
         }
-        if let Some(det) = arch.layers.last() {
-            let na = arch.anchors.first().map_or(0, |a| a.len() / 2);
+        if let Some((name, shape)) = arch.anchor_buffer_name() {
             // yolov5 stores the anchors in grid units (pixels / stride) after `check_anchor_order`.
-            let values: Vec<f32> = arch
-                .anchors
-                .iter()
-                .zip(&strides)
-                .flat_map(|(a, s)| a.iter().map(move |v| (v / s) as f32))
-                .collect();
-            params.add_buffer(
-                format!("model.{}.anchors", det.index),
-                vec![arch.anchors.len(), na, 2],
-                values,
-            );
+            params.add_buffer(name, shape, arch.anchor_buffer());
         }
         TrainModel { arch, params }
     }
 
     /// Anchors per level in grid units, as the loss wants them.
     pub fn grid_anchors(&self) -> Vec<Vec<[f64; 2]>> {
-        grid_anchors(&self.arch)
+        self.arch.grid_anchors()
+    }
+
+    /// New anchors (pixels per level, as a YAML writes them): the architecture and the
+    /// state dict's buffer both change (autoanchor).
+    pub fn set_anchors(&mut self, pixels: Vec<Vec<f64>>) {
+        self.arch.anchors = pixels;
+        if let Some((name, _)) = self.arch.anchor_buffer_name() {
+            if let Some(b) = self.params.buffer(&name) {
+                self.params.buffers[b].value = self.arch.anchor_buffer();
+            }
+        }
+    }
+
+    /// Make the architecture's anchors those of the state dict's buffer (after loading a
+    /// state: a run that autoanchor changed goes on with its own anchors).
+    pub fn anchors_from_buffer(&mut self) {
+        if let Some((name, _)) = self.arch.anchor_buffer_name() {
+            if let Some(b) = self.params.buffer(&name) {
+                let buffer = self.params.buffers[b].value.clone();
+                self.arch.set_anchor_buffer(&buffer);
+            }
+        }
     }
 
     /// Record a forward pass of `images` (n x 3 x H x W, RGB in 0..1) and return the head outputs.

@@ -111,11 +111,14 @@ impl ParamStore {
 
     /// yolov5's `intersect_dicts`: copy in the tensors of `w` whose names and shapes fit (e.g.
     /// all but the Detect convolutions of weights trained for another class count). Returns
-    /// (tensors copied, tensors in this store).
-    pub fn load_matching(&mut self, w: &Weights) -> (usize, usize) {
+    /// (tensors copied, tensors in this store); names `wanted` rejects are left alone.
+    pub fn load_matching(&mut self, w: &Weights, wanted: impl Fn(&str) -> bool) -> (usize, usize) {
         let mut copied = 0;
         let total = self.params.len() + self.buffers.len();
         let mut take = |name: &str, shape: &[usize], dst: &mut Vec<f32>| {
+            if !wanted(name) {
+                return;
+            }
             if let Ok(v) = w.get(name, shape) {
                 dst.copy_from_slice(v);
                 copied += 1;
@@ -162,5 +165,9 @@ impl ParamSource for ParamStore {
 
     fn bn_eps(&self) -> Option<f32> {
         Some(crate::nn::net::BN_EPS)
+    }
+
+    fn anchors(&self, name: &str, shape: &[usize]) -> Option<Vec<f32>> {
+        self.tensor(name, shape).ok()
     }
 }

@@ -142,10 +142,11 @@ impl Trainer {
     }
 
     /// Start from given weights (a pretrained or earlier model), as train.py does: the tensors
-    /// whose names and shapes fit are copied (Detect's differ when the class count does).
-    /// Returns (copied, total); none copied is an error.
+    /// whose names and shapes fit are copied (Detect's differ when the class count does),
+    /// except the anchors, which stay the model's (train.py excludes them when a model
+    /// configuration is given, as here). Returns (copied, total); none copied is an error.
     pub fn load_initial(&mut self, w: &Weights) -> Result<(usize, usize), TrainError> {
-        let (copied, total) = self.model.params.load_matching(w);
+        let (copied, total) = self.model.params.load_matching(w, |name| !name.ends_with(".anchors"));
         if copied == 0 {
             return Err(TrainError::Weights(WeightsError::Mismatch(
                 "no tensor fits this model (names and shapes as yolov5's state dict)".into(),
@@ -153,6 +154,17 @@ impl Trainer {
         }
         self.ema = Ema::new(&self.model.params);
         Ok((copied, total))
+    }
+
+    /// New anchors (pixels per level) for the model and its EMA, before the first epoch
+    /// (AutoAnchor).
+    pub fn set_anchors(&mut self, pixels: Vec<Vec<f64>>) {
+        self.model.set_anchors(pixels);
+        if let Some((name, _)) = self.model.arch.anchor_buffer_name() {
+            if let Some(b) = self.ema.model.buffer(&name) {
+                self.ema.model.buffers[b].value = self.model.arch.anchor_buffer();
+            }
+        }
     }
 
     pub fn next_epoch(&self) -> usize {
@@ -442,6 +454,7 @@ impl Trainer {
         for b in &mut self.ema.model.buffers {
             b.value = get(format!("ema/{}", b.name), &b.shape)?;
         }
+        self.model.anchors_from_buffer();
         self.counters = Counters {
             next_epoch: num("next_epoch")? as usize,
             ni: num("ni")? as usize,

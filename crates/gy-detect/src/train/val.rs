@@ -84,7 +84,7 @@ pub fn validate(
 ) -> ValResult {
     let nl = net.arch.anchors.len();
     let loss_cfg = LossConfig::scaled(&options.loss, nl, net.arch.nc, options.imgsz);
-    let anchors = super::model::grid_anchors(&net.arch);
+    let anchors = net.arch.grid_anchors();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let per_image: Vec<(ImageResult, [f64; 3])> = samples
         .par_iter()

@@ -5,7 +5,8 @@
 use crate::cli::{TrainArgs, TrainDevice};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
-use gy_detect::train::data::{load_split, DataConfig};
+use gy_detect::train::autoanchor::check_anchors;
+use gy_detect::train::data::{load_split, DataConfig, Sample};
 use gy_detect::train::hyp::{parse_hyp, HypFile};
 use gy_detect::train::trainer::{BatchReport, EpochReport, Monitor, TrainConfig, Trainer};
 use gy_detect::{Architecture, ModelConfig};
@@ -151,6 +152,15 @@ fn train(args: TrainArgs) -> Result<()> {
             .map_err(|e| BadInput(format!("{}: {e}", w.display())))?;
         eprintln!("transferred {copied}/{total} tensors from {}", w.display());
     }
+    if !args.resume && !args.noautoanchor {
+        autoanchor(
+            &mut trainer,
+            &train_split.samples,
+            args.imgsz,
+            hyp.loss.anchor_t,
+            args.seed,
+        );
+    }
     let bar = ProgressBar::new(1).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -171,4 +181,26 @@ fn train(args: TrainArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// yolov5's AutoAnchor before the first epoch, reported as check_anchors does.
+fn autoanchor(trainer: &mut Trainer, samples: &[Sample], imgsz: usize, anchor_t: f64, seed: u64) {
+    let check = check_anchors(samples, &trainer.model.arch.anchors, imgsz, anchor_t, seed);
+    let b = check.before;
+    let head = format!(
+        "AutoAnchor: {:.2} anchors/target, {:.3} Best Possible Recall (BPR).",
+        b.aat, b.bpr
+    );
+    match (&check.replaced, check.kept_poor) {
+        (Some((anchors, after)), _) => {
+            eprintln!("{head} Anchors are a poor fit to the dataset, new anchors evolved:");
+            eprintln!(
+                "AutoAnchor: {:.2} anchors/target, {:.3} BPR with anchors {anchors:?} (saved in the checkpoints)",
+                after.aat, after.bpr
+            );
+            trainer.set_anchors(anchors.clone());
+        }
+        (None, true) => eprintln!("{head} Anchors are a poor fit, but the evolved ones are no better: kept"),
+        (None, false) => eprintln!("{head} Current anchors are a good fit to the dataset"),
+    }
 }
