@@ -6,7 +6,7 @@
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
-//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold` and `Detector.TimeoutMs`. Unknown keys
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs` and `Detector.Precision` (fp32 or bf16). Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 use crate::opencv_yaml::{YamlDoc, YamlValue};
@@ -57,6 +57,9 @@ pub struct DetectorSettings {
     /// A frame whose detection takes longer is tracked without boxes (`Detector.TimeoutMs`;
     /// not applied in `--sequential` runs, which wait, to stay reproducible).
     pub timeout_ms: f64,
+    /// Run the network's convolution products in bf16 on AMX tiles where the CPU has them
+    /// (`Detector.Precision: bf16`; default `fp32`, exact).
+    pub bf16: bool,
 }
 
 impl Default for DetectorSettings {
@@ -68,6 +71,7 @@ impl Default for DetectorSettings {
             dynamic_classes: vec![0, 1],
             conf_threshold: 0.25,
             timeout_ms: 250.0,
+            bf16: false,
         }
     }
 }
@@ -179,10 +183,26 @@ impl Reader<'_> {
                 ));
             }
         };
+        let precision_key = "Detector.Precision";
+        let bf16 = match self.scalar(precision_key)? {
+            None => defaults.bf16,
+            Some((v, line)) => match v.trim_matches(|c| c == '"' || c == '\'').to_ascii_lowercase().as_str() {
+                "fp32" => false,
+                "bf16" => true,
+                other => {
+                    return Err(IoError::parse(
+                        self.path,
+                        line,
+                        format!("`{precision_key}` must be fp32 or bf16, found `{other}`"),
+                    ))
+                }
+            },
+        };
         Ok(DetectorSettings {
             dynamic_classes,
             conf_threshold,
             timeout_ms,
+            bf16,
         })
     }
 
@@ -472,10 +492,11 @@ impl Settings {
         let classes: Vec<String> = self.detector.dynamic_classes.iter().map(|c| c.to_string()).collect();
         let _ = write!(
             s,
-            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\n",
+            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes; the network's arithmetic\n# (bf16: AMX tiles where the CPU has them)\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\nDetector.Precision: {}\n",
             classes.join(", "),
             yaml_float(self.detector.conf_threshold),
-            yaml_float(self.detector.timeout_ms)
+            yaml_float(self.detector.timeout_ms),
+            if self.detector.bf16 { "bf16" } else { "fp32" }
         );
         s
     }
@@ -601,5 +622,13 @@ mod tests {
         assert!(parse(&t).unwrap_err().to_string().contains("TimeoutMs"));
         let conf = format!("{ORBSLAM3_TUM3}Detector.ConfThreshold: 1.5\n");
         assert!(parse(&conf).unwrap_err().to_string().contains("must be in [0, 1]"));
+        assert!(!parse(ORBSLAM3_TUM3).unwrap().detector.bf16);
+        let p = format!("{ORBSLAM3_TUM3}Detector.Precision: bf16\n");
+        let bf16 = parse(&p).unwrap();
+        assert!(bf16.detector.bf16);
+        assert_eq!(parse(&bf16.to_orbslam3_yaml()).unwrap().detector, bf16.detector);
+        let p = format!("{ORBSLAM3_TUM3}Detector.Precision: int4\n");
+        let e = parse(&p).unwrap_err().to_string();
+        assert!(e.contains("fp32 or bf16") && e.contains("int4"), "{e}");
     }
 }

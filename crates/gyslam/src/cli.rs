@@ -229,6 +229,9 @@ pub struct DetectRunArgs {
     /// Folder for annotated images.
     #[arg(long, value_name = "DIR")]
     pub save: Option<PathBuf>,
+    /// Arithmetic of the convolutions' products.
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: Precision,
     /// Print the detections as JSON.
     #[arg(long)]
     pub json: bool,
@@ -316,10 +319,23 @@ pub enum BenchCommand {
         /// Timed runs after two warm-up runs.
         #[arg(long, default_value_t = 10)]
         runs: usize,
+        /// Arithmetic of the convolutions' products.
+        #[arg(long, value_enum, default_value = "fp32")]
+        precision: Precision,
         /// Print {"ms_median", "ms_p90"} as JSON.
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Arithmetic of the detector's convolution products.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    /// Exact single precision (PyTorch's results to ~1e-5).
+    Fp32,
+    /// bf16 products with fp32 sums on AMX tiles (Sapphire Rapids and later Xeons): several
+    /// times faster, ~0.4% error per product; an error on CPUs without AMX.
+    Bf16,
 }
 
 #[derive(Debug, Args)]
@@ -758,6 +774,9 @@ pub struct ValArgs {
     pub conf: f32,
     #[arg(long, default_value_t = 0.6)]
     pub iou: f32,
+    /// Arithmetic of the convolutions' products.
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: Precision,
     /// Print {"map50","map","per_class":[...]} as JSON.
     #[arg(long)]
     pub json: bool,

@@ -189,3 +189,30 @@ fn the_shipped_model_is_the_default_and_carries_its_settings() {
     let dets = j[0]["detections"].as_array().unwrap();
     assert!(dets.iter().any(|d| d["name"] == "person"), "a walker is found: {j}");
 }
+
+/// `bench detect` times either arithmetic and says which; bf16 without AMX is bad input.
+#[test]
+fn bench_detect_reports_its_precision() {
+    let bench = |precision: &str| {
+        Command::new(env!("CARGO_BIN_EXE_gyslam"))
+            .args([
+                "bench", "detect", "--model", "gy", "--nc", "3", "--imgsz", "64x64", "--runs", "1",
+            ])
+            .args(["--precision", precision, "--json"])
+            .output()
+            .unwrap()
+    };
+    let fp32 = bench("fp32");
+    assert!(fp32.status.success(), "{}", String::from_utf8_lossy(&fp32.stderr));
+    let j: Value = serde_json::from_slice(&fp32.stdout).unwrap();
+    assert_eq!(j["precision"], "fp32");
+    assert!(j["ms_median"].as_f64().unwrap() > 0.0);
+    let bf16 = bench("bf16");
+    if bf16.status.success() {
+        let j: Value = serde_json::from_slice(&bf16.stdout).unwrap();
+        assert_eq!(j["precision"], "bf16");
+    } else {
+        assert_eq!(bf16.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&bf16.stderr).contains("AMX"));
+    }
+}

@@ -58,6 +58,48 @@ enum Op {
     Repeat(Vec<Op>),
 }
 
+impl Op {
+    /// Every convolution of the module, nested ones included.
+    fn convs_mut(&mut self, f: &mut dyn FnMut(&mut Conv)) {
+        match self {
+            Op::Conv(c) | Op::CoordConv(c) => f(c),
+            Op::Ghost(a, b) | Op::Bottleneck { cv1: a, cv2: b, .. } | Op::Sppf { cv1: a, cv2: b, .. } => {
+                f(a);
+                f(b);
+            }
+            Op::C3 { cv1, cv2, cv3, m } => {
+                f(cv1);
+                f(cv2);
+                f(cv3);
+                m.iter_mut().for_each(|op| op.convs_mut(f));
+            }
+            Op::GhostBottleneck {
+                conv0,
+                dw,
+                conv2,
+                shortcut,
+            } => {
+                conv0.convs_mut(f);
+                if let Some(c) = dw {
+                    f(c);
+                }
+                conv2.convs_mut(f);
+                if let Some((a, b)) = shortcut {
+                    f(a);
+                    f(b);
+                }
+            }
+            Op::Carafe { comp, enc, .. } => {
+                f(comp);
+                f(enc);
+            }
+            Op::Detect { convs, .. } => convs.iter_mut().for_each(f),
+            Op::Repeat(ops) => ops.iter_mut().for_each(|op| op.convs_mut(f)),
+            Op::Se { .. } | Op::Upsample(_) | Op::Concat => {}
+        }
+    }
+}
+
 struct Loader<'a> {
     w: &'a dyn ParamSource,
     eps: f32,
@@ -439,6 +481,19 @@ impl Network {
             }
         }
         Ok(Network { arch, ops, keep })
+    }
+
+    /// Run the convolutions' products in bf16 on AMX tiles (fp32 sums; ~0.4% error per
+    /// product, see `ops::amx`) where the CPU has AMX; returns whether it does. The default
+    /// stays exact fp32.
+    pub fn use_bf16(&mut self) -> bool {
+        if !super::ops::amx::available() {
+            return false;
+        }
+        for op in &mut self.ops {
+            op.convs_mut(&mut |c| c.use_bf16());
+        }
+        true
     }
 
     /// Run an image (3 x H x W, RGB in 0..1) to the raw head maps (P3, P4, P5). H and W must be

@@ -1,6 +1,6 @@
 //! `gyslam bench orb`: extraction time per frame over a folder of images.
 
-use crate::cli::{BenchCommand, BenchOrbArgs};
+use crate::cli::{BenchCommand, BenchOrbArgs, Precision};
 use crate::commands::files_with_extensions;
 use crate::commands::orb::{extractor, load_gray};
 use crate::exit::BadInput;
@@ -21,8 +21,9 @@ pub fn run(command: BenchCommand) -> Result<()> {
             imgsz,
             threads,
             runs,
+            precision,
             json,
-        } => detect(&model, nc, &imgsz, threads, runs, json),
+        } => detect(&model, nc, &imgsz, threads, runs, precision, json),
     }
 }
 
@@ -35,9 +36,18 @@ struct DetectBench {
     height: usize,
     threads: usize,
     runs: usize,
+    precision: &'static str,
 }
 
-fn detect(model: &str, nc: Option<usize>, imgsz: &str, threads: usize, runs: usize, json: bool) -> Result<()> {
+fn detect(
+    model: &str,
+    nc: Option<usize>,
+    imgsz: &str,
+    threads: usize,
+    runs: usize,
+    precision: Precision,
+    json: bool,
+) -> Result<()> {
     let bad = || {
         BadInput(format!(
             "--imgsz must be WIDTHxHEIGHT in multiples of 32, got `{imgsz}`"
@@ -53,8 +63,9 @@ fn detect(model: &str, nc: Option<usize>, imgsz: &str, threads: usize, runs: usi
     }
     let cfg = gy_detect::ModelConfig::load(model).map_err(|e| BadInput(e.to_string()))?;
     let arch = gy_detect::Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
-    let net =
+    let mut net =
         gy_detect::nn::Network::new(arch, &gy_detect::nn::RandomParams { seed: 0 }).map_err(|e| anyhow::anyhow!(e))?;
+    super::detect::set_precision(&mut net, precision)?;
     let input = gy_detect::nn::Tensor::from_vec(
         3,
         h,
@@ -83,13 +94,14 @@ fn detect(model: &str, nc: Option<usize>, imgsz: &str, threads: usize, runs: usi
         height: h,
         threads,
         runs,
+        precision: super::detect::precision_name(precision),
     };
     if json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "{} at {w}x{h}, {threads} thread(s): median {:.1} ms, p90 {:.1} ms over {runs} runs",
-            r.model, r.ms_median, r.ms_p90
+            "{} at {w}x{h}, {threads} thread(s), {}: median {:.1} ms, p90 {:.1} ms over {runs} runs",
+            r.model, r.precision, r.ms_median, r.ms_p90
         );
     }
     Ok(())

@@ -190,3 +190,22 @@ fn info(model: &str, nc: Option<usize>, json: bool, layers: bool) -> Result<()> 
     }
     Ok(())
 }
+
+/// Switch a network to the requested arithmetic; bf16 on a CPU without AMX is bad input.
+pub fn set_precision(net: &mut gy_detect::nn::Network, precision: crate::cli::Precision) -> Result<()> {
+    if precision == crate::cli::Precision::Bf16 && !net.use_bf16() {
+        return Err(BadInput(
+            "--precision bf16 needs AMX (amx-tile and amx-bf16: Sapphire Rapids or later); this CPU or kernel has none"
+                .into(),
+        )
+        .into());
+    }
+    Ok(())
+}
+
+pub fn precision_name(precision: crate::cli::Precision) -> &'static str {
+    match precision {
+        crate::cli::Precision::Fp32 => "fp32",
+        crate::cli::Precision::Bf16 => "bf16",
+    }
+}

@@ -108,8 +108,9 @@ pub fn run(a: DetectRunArgs) -> Result<()> {
         return Err(BadInput("--conf and --iou must lie in [0, 1]".into()).into());
     }
     let files = images_of(&source)?;
-    let (net, trained_size) =
+    let (mut net, trained_size) =
         crate::commands::detect::network_with_defaults(a.model.as_deref(), a.nc, a.weights.as_deref())?;
+    crate::commands::detect::set_precision(&mut net, a.precision)?;
     let det = YoloDetector {
         net,
         options: DetectOptions {

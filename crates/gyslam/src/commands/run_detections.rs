@@ -106,14 +106,19 @@ impl BoxSource {
         }
     }
 
-    /// A network on its own one-thread pool, boxes at `conf_threshold` and above.
+    /// A network on its own one-thread pool, boxes at `conf_threshold` and above; bf16 where
+    /// the settings ask for it and the CPU has AMX (else fp32, with a warning: settings files
+    /// travel between machines).
     fn model(
-        net: gy_detect::nn::Network,
+        mut net: gy_detect::nn::Network,
         imgsz: usize,
         select: &DetectorSettings,
         timeout: Option<Duration>,
         spec: &str,
     ) -> Result<BoxSource, String> {
+        if select.bf16 && !net.use_bf16() {
+            eprintln!("warning: Detector.Precision bf16 needs AMX, which this CPU (or kernel) lacks; running fp32");
+        }
         Ok(BoxSource::Model {
             timeout,
             detector: Arc::new(YoloDetector {

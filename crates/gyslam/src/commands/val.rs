@@ -8,8 +8,9 @@ use gy_detect::train::val::{validate, ValOptions};
 
 pub fn run(args: ValArgs) -> Result<()> {
     let data = DataConfig::load(&args.data).map_err(|e| BadInput(e.to_string()))?;
-    let (net, trained_size) =
+    let (mut net, trained_size) =
         super::detect::network_with_defaults(args.model.as_deref(), Some(data.nc), args.weights.as_deref())?;
+    super::detect::set_precision(&mut net, args.precision)?;
     let imgsz = args.imgsz.or(trained_size).unwrap_or(640);
     if imgsz == 0 || !imgsz.is_multiple_of(32) {
         return Err(BadInput(format!("--imgsz {imgsz} is not a positive multiple of 32")).into());

@@ -106,6 +106,16 @@ impl Conv {
         Conv::new(shape, w, bias, act)
     }
 
+    /// Run this convolution's product in bf16 on AMX tiles (dense and grouped filters; the
+    /// depthwise kernel stays fp32). The caller checked [`super::amx::available`].
+    /// (Small layers too: on GY at 320x256 leaving those under 32, 48 or 64 output channels
+    /// on fp32 made no measurable difference.)
+    pub fn use_bf16(&mut self) {
+        for p in &mut self.packed {
+            p.use_bf16();
+        }
+    }
+
     pub fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
         (
             (h + 2 * self.p - self.k) / self.s + 1,

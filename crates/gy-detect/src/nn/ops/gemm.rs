@@ -71,7 +71,7 @@ impl Pixels<'_> {
     /// `copy` moves one run (equal lengths): the runs are short, and LLVM turns a plain copy
     /// loop into a call to memcpy, which cost more than the copying (9% of a GY pass).
     #[inline(always)]
-    unsafe fn fill(
+    pub(super) unsafe fn fill(
         &self,
         (k0, kc): (usize, usize),
         (n0, cols): (usize, usize),
@@ -144,6 +144,8 @@ pub struct PackedWeights {
     pub k: usize,
     rows: Vec<f32>,
     packed: Vec<f32>,
+    /// The same weights as bf16 AMX tiles, when the network runs in bf16.
+    amx: Option<super::amx::AmxWeights>,
 }
 
 impl PackedWeights {
@@ -162,7 +164,14 @@ impl PackedWeights {
             k,
             rows: a.to_vec(),
             packed,
+            amx: None,
         }
+    }
+
+    /// Run the product on AMX tiles in bf16 from now on (the caller checked
+    /// [`super::amx::available`]).
+    pub fn use_bf16(&mut self) {
+        self.amx = Some(super::amx::AmxWeights::new(self.m, self.k, &self.rows));
     }
 
     /// `c[m x n] = act(A . B + bias)` for `n` columns of `b`, `c` with row stride `ldc`.
@@ -172,6 +181,11 @@ impl PackedWeights {
     /// `m` rows of `n` at stride `ldc`, and nothing else may access those elements of `c`.
     pub unsafe fn product(&self, b: Pixels, n: usize, c: *mut f32, ldc: usize, bias: &[f32], act: Act) {
         assert_eq!(bias.len(), self.m, "one bias per row");
+        if let Some(amx) = &self.amx {
+            // SAFETY: the caller's promise; `use_bf16` was called only where AMX is available.
+            unsafe { amx.product(b, n, c, ldc, bias, act) };
+            return;
+        }
         #[cfg(target_arch = "x86_64")]
         if super::avx512_allowed() {
             // SAFETY: the CPU has AVX-512F; the pointers are the caller's promise.
@@ -217,7 +231,7 @@ impl PackedWeights {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
+pub(super) mod avx512 {
     use std::arch::x86_64::*;
 
     use super::{bias_act, Act, PackedWeights, Pixels, KC, MR, NR};
@@ -292,7 +306,7 @@ mod avx512 {
     /// The CPU must have AVX-512F.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn copy_run(dst: &mut [f32], src: &[f32]) {
+    pub(in crate::nn::ops) unsafe fn copy_run(dst: &mut [f32], src: &[f32]) {
         assert_eq!(dst.len(), src.len());
         for (d, s) in dst.chunks_mut(16).zip(src.chunks(16)) {
             let mask = ((1u32 << d.len()) - 1) as __mmask16;

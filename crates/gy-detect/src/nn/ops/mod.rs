@@ -6,6 +6,7 @@
 //! layers (issue 5's table: depthwise at 0.3–14 GFLOP/s in candle and burn); the dense part
 //! stays on `matrixmultiply`'s AVX-512 GEMM.
 
+pub mod amx;
 mod carafe;
 mod conv;
 mod depthwise;
