@@ -50,6 +50,12 @@ pub fn split_columns(x: &Tensor, s: usize) -> std::borrow::Cow<'_, Tensor> {
     }
     let mut out = Tensor::zeros(x.c, x.h, x.w);
     for (src, dst) in x.data.chunks(x.w).zip(out.data.chunks_mut(x.w)) {
+        #[cfg(target_arch = "x86_64")]
+        if s == 2 && super::avx512_allowed() {
+            // SAFETY: the CPU has AVX-512F.
+            unsafe { avx512::split_pairs(src, dst) };
+            continue;
+        }
         let mut at = 0;
         for phase in 0..s {
             for v in src.iter().skip(phase).step_by(s) {
@@ -300,6 +306,38 @@ pub(super) mod avx512 {
         }
     }
 
+    /// One row split into its even then its odd columns (`split_columns` for stride 2), 32
+    /// values at a time by two-source permutes: the element-by-element loop cost 7% of a
+    /// GY pass once the products ran on AMX.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn split_pairs(src: &[f32], dst: &mut [f32]) {
+        assert_eq!(src.len(), dst.len());
+        let w = src.len();
+        let evens = w.div_ceil(2);
+        let even_idx = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+        let odd_idx = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+        let blocks = w / 32;
+        for i in 0..blocks {
+            // SAFETY: values 32 i .. 32 i + 32 of src; 16 each at dst[16 i..] (evens) and
+            // dst[evens + 16 i..] (odds), all inside the row.
+            unsafe {
+                let a = _mm512_loadu_ps(src.as_ptr().add(32 * i));
+                let b = _mm512_loadu_ps(src.as_ptr().add(32 * i + 16));
+                _mm512_storeu_ps(dst.as_mut_ptr().add(16 * i), _mm512_permutex2var_ps(a, even_idx, b));
+                _mm512_storeu_ps(
+                    dst.as_mut_ptr().add(evens + 16 * i),
+                    _mm512_permutex2var_ps(a, odd_idx, b),
+                );
+            }
+        }
+        for j in 32 * blocks..w {
+            dst[if j % 2 == 0 { j / 2 } else { evens + j / 2 }] = src[j];
+        }
+    }
+
     /// `dst = src` (equal lengths) in masked 16-lane moves.
     ///
     /// # Safety
@@ -416,6 +454,21 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// The vector split of stride 2 and the element loop give the same phases, for widths
+    /// with and without a 32-column tail.
+    #[test]
+    fn column_phases_are_the_same_with_and_without_avx512() {
+        for w in [1usize, 2, 31, 32, 33, 64, 77, 160] {
+            let x = Tensor::from_vec(2, 3, w, (0..2 * 3 * w).map(|i| i as f32).collect());
+            let fast = split_columns(&x, 2).into_owned();
+            let plain = crate::nn::ops::without_avx512(|| split_columns(&x, 2).into_owned());
+            assert_eq!(fast.data, plain.data, "width {w}");
+            let row: Vec<f32> = plain.data[..w].to_vec();
+            let want: Vec<f32> = (0..w).step_by(2).chain((1..w).step_by(2)).map(|i| i as f32).collect();
+            assert_eq!(row, want, "width {w}");
         }
     }
 }
