@@ -205,6 +205,8 @@ impl TrainModel {
                 self.params.buffers[b].value = self.arch.anchor_buffer();
             }
         }
+        // The loss then uses exactly the (f32) anchors a resumed run reads back.
+        self.anchors_from_buffer();
     }
 
     /// Make the architecture's anchors those of the state dict's buffer (after loading a
