@@ -637,9 +637,11 @@ pub struct RunArgs {
     #[arg(long)]
     pub no_local_ba: bool,
     /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method), only
-    /// those on the object, keeping the background behind it (`box-depth`), or every feature in
-    /// boxes whose content moves, keeping still ones (`box-still`).
-    #[arg(long, value_enum, default_value = "box")]
+    /// those on the object, keeping the background behind it, with the motion check
+    /// (`box-depth`, the default: with the shipped GY model it beat `box` on five of the six
+    /// simulator sequences, sitting ones included, see docs/BENCHMARKS.md), or every feature
+    /// in boxes whose content moves, keeping still ones (`box-still`).
+    #[arg(long, value_enum, default_value = "box-depth")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
     /// The geometric motion check (also without a detector): a keypoint that lies clearly in
     /// front of what the depth image 20 tracked frames earlier saw at its place is on something

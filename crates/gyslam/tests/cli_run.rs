@@ -273,12 +273,17 @@ fn boxes_from_labels_or_the_motion_check_keep_walking_people_out_of_tracking() {
     simulate_walking(&seq, 240);
     let (plain, filtered) = (tmp.path().join("none"), tmp.path().join("labels"));
     for (out, detector) in [(&plain, "none"), (&filtered, "labels")] {
-        let r = run_in(&seq, out, &["--detector", detector, "--sequential"]);
+        let r = run_in(
+            &seq,
+            out,
+            &["--detector", detector, "--dynamic-filter", "box", "--sequential"],
+        );
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     }
     let s = stats(&filtered);
     assert_eq!(s["detector"], "labels");
     assert_eq!(s["dynamic_filter"], "box");
+    assert!(s.get("motion_check").is_none(), "box runs without the check: {s}");
     assert_eq!(s["detection_failures"], 0);
     assert!(s["frames_with_boxes"].as_u64().unwrap() > 100, "{s}");
     let (a, b) = (ate(&seq, &plain), ate(&seq, &filtered));
