@@ -62,17 +62,6 @@ pub fn network_with_defaults(
     Ok((net, imgsz))
 }
 
-/// The network of `model` with `weights`.
-pub fn network(model: &str, nc: Option<usize>, weights: &std::path::Path) -> Result<gy_detect::nn::Network> {
-    if nc == Some(0) {
-        return Err(BadInput("--nc must be at least 1".into()).into());
-    }
-    let cfg = ModelConfig::load(model).map_err(|e| BadInput(e.to_string()))?;
-    let arch = Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
-    let w = gy_detect::nn::Weights::load(weights).map_err(|e| BadInput(e.to_string()))?;
-    gy_detect::nn::Network::new(arch, &w).map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
-}
-
 /// Keep the tensors the network loads (checked by building it) plus Detect's anchors.
 fn export(model: Option<String>, weights: &std::path::Path, out: &std::path::Path, half: bool) -> Result<()> {
     let w = gy_detect::nn::Weights::load(weights).map_err(|e| BadInput(e.to_string()))?;
@@ -118,7 +107,7 @@ fn raw(
     input: &std::path::Path,
     out: &std::path::Path,
 ) -> Result<()> {
-    let net = network(model, nc, weights)?;
+    let (net, _) = network_with_defaults(Some(model), nc, Some(weights))?;
     let io = gy_detect::nn::Weights::load(input).map_err(|e| BadInput(e.to_string()))?;
     let (shape, images) = io
         .tensors

@@ -38,8 +38,9 @@ pub enum BoxSource {
     },
 }
 
-/// The network input's longest side for `--detector MODEL:WEIGHTS` (640x480 frames become
-/// 320x256 after the letterbox): GY at this size fits beside the rest of a 30 FPS pipeline.
+/// The network input's longest side for `--detector MODEL:WEIGHTS` whose metadata names no
+/// training size (640x480 frames become 320x256 after the letterbox): GY at this size fits
+/// beside the rest of a 30 FPS pipeline.
 pub const MODEL_IMGSZ: usize = 320;
 
 /// Run the detector on its pool. A network that panics costs the frame its boxes; so does one
@@ -95,9 +96,10 @@ impl BoxSource {
             }
             other => match other.split_once(':') {
                 Some((model, weights)) if !model.is_empty() && !weights.is_empty() => {
-                    let net = crate::commands::detect::network(model, Some(3), Path::new(weights))
-                        .map_err(|e| format!("--detector {other}: {e:#}"))?;
-                    BoxSource::model(net, MODEL_IMGSZ, select, timeout, other)
+                    let (net, trained) =
+                        crate::commands::detect::network_with_defaults(Some(model), Some(3), Some(Path::new(weights)))
+                            .map_err(|e| format!("--detector {other}: {e:#}"))?;
+                    BoxSource::model(net, trained.unwrap_or(MODEL_IMGSZ), select, timeout, other)
                 }
                 _ => Err(format!(
                     "--detector {other}: available are `none`, `labels`, `gy` (the shipped model) and `gy:WEIGHTS.safetensors` (or MODEL:WEIGHTS)"
