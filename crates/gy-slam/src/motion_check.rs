@@ -22,7 +22,7 @@
 use std::collections::VecDeque;
 
 use gy_geom::{PinholeCamera, Se3};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector2};
 
 use crate::frame::{DepthView, Frame};
 
@@ -112,22 +112,18 @@ impl MotionCheck {
                 continue;
             }
             let (u, v) = frame.positions[i];
-            let p = self.camera.unproject_undistorted(u as f64, v as f64, z as f64);
-            let q = to_old * Point3::from(p);
-            if q.z <= 0.0 {
-                continue;
-            }
-            let Some(uv) = self.camera.project(&q.coords) else {
+            // The point's pixel and depth as the earlier camera saw it, were it static.
+            let Some((uv, z_then)) = warp(&self.camera, &to_old, (u as f64, v as f64), z as f64) else {
                 continue;
             };
-            let margin = self.params.min_margin.max(self.params.relative_margin * q.z);
+            let margin = self.params.min_margin.max(self.params.relative_margin * z_then);
             let r = self.params.radius;
             *flag = if suspect {
-                !readings(old, uv.x, uv.y, r).any(|d| (d as f64 - q.z).abs() <= margin)
+                !readings(old, uv.x, uv.y, r).any(|d| (d as f64 - z_then).abs() <= margin)
             } else {
                 readings(old, uv.x, uv.y, r)
                     .min_by(f32::total_cmp)
-                    .is_some_and(|nearest| q.z < nearest as f64 - margin)
+                    .is_some_and(|nearest| z_then < nearest as f64 - margin)
             };
         }
         moved
@@ -158,6 +154,14 @@ impl MotionCheck {
     pub fn clear(&mut self) {
         self.history.clear();
     }
+}
+
+/// An undistorted pixel `(u, v)` with depth `z`, moved by `to_other` (camera to camera) into
+/// another view of the same camera: its pixel there and its depth in that camera; `None` when
+/// it lands behind that camera. (Also `box-still`'s box check.)
+pub fn warp(camera: &PinholeCamera, to_other: &Se3, (u, v): (f64, f64), z: f64) -> Option<(Vector2<f64>, f64)> {
+    let q = to_other * Point3::from(camera.unproject_undistorted(u, v, z));
+    camera.project(&q.coords).map(|uv| (uv, q.z))
 }
 
 /// The valid readings in the (2r+1)-square around the pixel nearest to (u, v) (a distorted

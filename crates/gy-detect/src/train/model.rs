@@ -168,6 +168,13 @@ impl Builder<'_> {
     }
 }
 
+/// Write `arch`'s anchors into the Detect buffer of `store` (a model's or its EMA's).
+pub fn write_anchor_buffer(store: &mut ParamStore, arch: &Architecture) {
+    if let Some(b) = arch.anchor_buffer_name().and_then(|(name, _)| store.buffer(&name)) {
+        store.buffers[b].value = arch.anchor_buffer();
+    }
+}
+
 impl TrainModel {
     /// A freshly initialised model (seeded), with Detect's anchors as a buffer in pixels.
     pub fn new(arch: Architecture, seed: u64) -> TrainModel {
@@ -200,11 +207,7 @@ impl TrainModel {
     /// state dict's buffer both change (autoanchor).
     pub fn set_anchors(&mut self, pixels: Vec<Vec<f64>>) {
         self.arch.anchors = pixels;
-        if let Some((name, _)) = self.arch.anchor_buffer_name() {
-            if let Some(b) = self.params.buffer(&name) {
-                self.params.buffers[b].value = self.arch.anchor_buffer();
-            }
-        }
+        write_anchor_buffer(&mut self.params, &self.arch);
         // The loss then uses exactly the (f32) anchors a resumed run reads back.
         self.anchors_from_buffer();
     }

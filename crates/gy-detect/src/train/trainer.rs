@@ -160,11 +160,7 @@ impl Trainer {
     /// (AutoAnchor).
     pub fn set_anchors(&mut self, pixels: Vec<Vec<f64>>) {
         self.model.set_anchors(pixels);
-        if let Some((name, _)) = self.model.arch.anchor_buffer_name() {
-            if let Some(b) = self.ema.model.buffer(&name) {
-                self.ema.model.buffers[b].value = self.model.arch.anchor_buffer();
-            }
-        }
+        super::model::write_anchor_buffer(&mut self.ema.model, &self.model.arch);
     }
 
     pub fn next_epoch(&self) -> usize {

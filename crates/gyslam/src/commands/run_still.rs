@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 
 use gy_detect::detector::iou;
 use gy_geom::{PinholeCamera, Se3};
-use nalgebra::Point3;
+use gy_slam::motion_check::warp;
 
 /// The earlier frame compared against (frames): a walking person moves ~30 cm in 10 frames at
 /// 30 FPS, a seated one a few centimetres.
@@ -132,8 +132,7 @@ impl StillBoxes {
                     continue;
                 }
                 let p = self.camera.undistort_pixel(x as f64, y as f64);
-                let q = to_old * Point3::from(self.camera.unproject_undistorted(p.x, p.y, z as f64));
-                let Some(uv) = self.camera.project(&q.coords) else {
+                let Some((uv, z_then)) = warp(&self.camera, &to_old, (p.x, p.y), z as f64) else {
                     continue;
                 };
                 let (u, v) = (uv.x.round(), uv.y.round());
@@ -145,7 +144,7 @@ impl StillBoxes {
                     continue;
                 }
                 total += 1;
-                agree += ((z_old as f64 - q.z).abs() <= AGREE) as usize;
+                agree += ((z_old as f64 - z_then).abs() <= AGREE) as usize;
             }
         }
         total >= MIN_READINGS && agree as f64 >= STILL_SHARE * total as f64
