@@ -322,6 +322,9 @@ pub enum BenchCommand {
         /// Arithmetic of the convolutions' products.
         #[arg(long, value_enum, default_value = "fp32")]
         precision: Precision,
+        /// Also time every layer (median ms per layer over the runs; JSON key `layers`).
+        #[arg(long)]
+        layers: bool,
         /// Print {"ms_median", "ms_p90"} as JSON.
         #[arg(long)]
         json: bool,

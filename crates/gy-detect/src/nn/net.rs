@@ -500,6 +500,19 @@ impl Network {
     /// multiples of 32, the largest stride (callers check: letterbox pads to it; other sizes
     /// make the concatenations' maps disagree and panic).
     pub fn forward(&self, image: &Tensor) -> Vec<HeadMap> {
+        self.run(image, |_, _| {})
+    }
+
+    /// [`Network::forward`], also returning each layer's wall time in ms (the profile behind
+    /// `gyslam bench detect --layers`).
+    pub fn forward_timed(&self, image: &Tensor) -> (Vec<HeadMap>, Vec<f64>) {
+        let mut ms = vec![0.0; self.ops.len()];
+        let maps = self.run(image, |i, t| ms[i] = t.as_secs_f64() * 1e3);
+        (maps, ms)
+    }
+
+    /// The forward pass; `timed(i, t)` hears how long layer i took.
+    fn run(&self, image: &Tensor, mut timed: impl FnMut(usize, std::time::Duration)) -> Vec<HeadMap> {
         let mut saved: Vec<Option<Tensor>> = vec![None; self.ops.len()];
         let mut prev: Option<Tensor> = None;
         for (i, (op, layer)) in self.ops.iter().zip(&self.arch.layers).enumerate() {
@@ -511,8 +524,9 @@ impl Network {
                     saved[f].as_ref().unwrap()
                 }
             };
+            let start = std::time::Instant::now();
             if let Op::Detect { convs, na, no } = op {
-                return layer
+                let maps = layer
                     .from
                     .iter()
                     .zip(convs)
@@ -537,6 +551,8 @@ impl Network {
                         }
                     })
                     .collect();
+                timed(i, start.elapsed());
+                return maps;
             }
             let out = {
                 let inputs: Vec<&Tensor> = if i == 0 {
@@ -546,6 +562,7 @@ impl Network {
                 };
                 op.forward(&inputs)
             };
+            timed(i, start.elapsed());
             if let Some(p) = prev.take() {
                 if self.keep[i - 1] {
                     saved[i - 1] = Some(p);

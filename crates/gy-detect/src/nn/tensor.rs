@@ -18,6 +18,21 @@ impl Tensor {
         }
     }
 
+    /// A tensor whose values `write` sets, every one of them, through the pointer to its
+    /// `c * h * w` values: for kernel outputs that are written whole, which `zeros` would
+    /// first clear for nothing (clearing them was ~5% of a bf16 GY pass).
+    ///
+    /// # Safety
+    /// `write` must write all `c * h * w` values (and may not read any before writing it).
+    pub unsafe fn written_by(c: usize, h: usize, w: usize, write: impl FnOnce(*mut f32)) -> Self {
+        let n = c * h * w;
+        let mut data = Vec::<f32>::with_capacity(n);
+        write(data.as_mut_ptr());
+        // SAFETY: the caller's promise: all n values are initialised now.
+        unsafe { data.set_len(n) };
+        Tensor { c, h, w, data }
+    }
+
     pub fn from_vec(c: usize, h: usize, w: usize, data: Vec<f32>) -> Self {
         assert_eq!(data.len(), c * h * w);
         Tensor { c, h, w, data }

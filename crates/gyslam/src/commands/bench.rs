@@ -22,8 +22,9 @@ pub fn run(command: BenchCommand) -> Result<()> {
             threads,
             runs,
             precision,
+            layers,
             json,
-        } => detect(&model, nc, &imgsz, threads, runs, precision, json),
+        } => detect(&model, nc, &imgsz, (threads, runs), precision, layers, json),
     }
 }
 
@@ -37,15 +38,25 @@ struct DetectBench {
     threads: usize,
     runs: usize,
     precision: &'static str,
+    /// With `--layers`: each layer's median time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    layers: Option<Vec<LayerTime>>,
+}
+
+#[derive(Serialize)]
+struct LayerTime {
+    index: usize,
+    module: String,
+    ms_median: f64,
 }
 
 fn detect(
     model: &str,
     nc: Option<usize>,
     imgsz: &str,
-    threads: usize,
-    runs: usize,
+    (threads, runs): (usize, usize),
     precision: Precision,
+    layers: bool,
     json: bool,
 ) -> Result<()> {
     let bad = || {
@@ -73,6 +84,9 @@ fn detect(
         (0..3 * h * w).map(|i| ((i * 7919) % 255) as f32 / 255.0).collect(),
     );
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    // Per layer, its time in each run (only with --layers: the clock reads are cheap, but the
+    // whole-pass figures stay those of the plain pass).
+    let mut per_layer: Vec<Vec<f64>> = Vec::new();
     let mut ms = pool.install(|| {
         for _ in 0..2 {
             std::hint::black_box(net.forward(&input));
@@ -80,12 +94,33 @@ fn detect(
         (0..runs)
             .map(|_| {
                 let t = Instant::now();
-                std::hint::black_box(net.forward(&input));
+                if layers {
+                    let (maps, times) = net.forward_timed(&input);
+                    std::hint::black_box(maps);
+                    per_layer.resize(times.len(), Vec::new());
+                    per_layer.iter_mut().zip(times).for_each(|(l, t)| l.push(t));
+                } else {
+                    std::hint::black_box(net.forward(&input));
+                }
                 t.elapsed().as_secs_f64() * 1e3
             })
             .collect::<Vec<f64>>()
     });
     ms.sort_by(f64::total_cmp);
+    let layer_times = layers.then(|| {
+        per_layer
+            .iter_mut()
+            .zip(&net.arch.layers)
+            .map(|(times, l)| {
+                times.sort_by(f64::total_cmp);
+                LayerTime {
+                    index: l.index,
+                    module: l.name.clone(),
+                    ms_median: quantile(times, 0.5),
+                }
+            })
+            .collect::<Vec<_>>()
+    });
     let r = DetectBench {
         ms_median: quantile(&ms, 0.5),
         ms_p90: quantile(&ms, 0.9),
@@ -95,10 +130,24 @@ fn detect(
         threads,
         runs,
         precision: super::detect::precision_name(precision),
+        layers: layer_times,
     };
     if json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
+        if let Some(layers) = &r.layers {
+            println!("layer  module               ms (median)  share");
+            let total: f64 = layers.iter().map(|l| l.ms_median).sum();
+            for l in layers {
+                println!(
+                    "{:>5}  {:<20} {:>11.3}  {:>4.1}%",
+                    l.index,
+                    l.module,
+                    l.ms_median,
+                    100.0 * l.ms_median / total.max(1e-12)
+                );
+            }
+        }
         println!(
             "{} at {w}x{h}, {threads} thread(s), {}: median {:.1} ms, p90 {:.1} ms over {runs} runs",
             r.model, r.precision, r.ms_median, r.ms_p90

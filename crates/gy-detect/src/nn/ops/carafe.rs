@@ -18,11 +18,104 @@ pub fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) ->
     let weights = fast_path::<Weights, _>((&kernels, (x.h, x.w), scale, k_up));
     let (h2, w2) = (x.h * scale, x.w * scale);
     let mut out = Tensor::zeros(x.c, h2, w2);
+    #[cfg(target_arch = "x86_64")]
+    if super::avx512_allowed() {
+        let len = avx512::lines_len((x.h, x.w), scale, k_up);
+        out.data.par_chunks_mut(h2 * w2).enumerate().for_each_init(
+            || vec![0.0f32; len],
+            |lines, (c, dst)| {
+                // SAFETY: the CPU has AVX-512F (checked just above).
+                unsafe { avx512::reassemble(x.plane(c), (x.h, x.w), &weights, (scale, k_up), dst, lines) }
+            },
+        );
+        return out;
+    }
     out.data
         .par_chunks_mut(h2 * w2)
         .enumerate()
         .for_each(|(c, dst)| fast_path::<Reassemble, _>((x.plane(c), (x.h, x.w), &weights, scale, k_up, dst)));
     out
+}
+
+/// The reassembly with the sums of all taps held in registers: per output row, 25 taps of
+/// multiply-adds into at most four vectors, one store. The portable version below adds each
+/// tap into the output row in memory, which on GY's 20- and 40-wide rows was mostly loop
+/// overhead and loads and stores of the row (~5 GFLOP/s).
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    /// Values of a channel's up-sampled lines: `h + 2r` input rows (r = k_up / 2, zero rows
+    /// above and below), each up-sampled to `w * scale` columns with `scale * r` zeros on
+    /// either side.
+    pub(super) fn lines_len((h, w): (usize, usize), scale: usize, k_up: usize) -> usize {
+        let r = k_up / 2;
+        (h + 2 * r) * (w * scale + 2 * scale * r)
+    }
+
+    /// One channel, as `super::reassemble`; `lines` is a zeroed buffer of `lines_len` values
+    /// that earlier channels may have used (they write only the cells written here, so the
+    /// padding stays zero).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn reassemble(
+        src: &[f32],
+        (h, w): (usize, usize),
+        weights: &[f32],
+        (scale, k_up): (usize, usize),
+        dst: &mut [f32],
+        lines: &mut [f32],
+    ) {
+        let (taps, r) = (k_up * k_up, k_up / 2);
+        let (w2, pad) = (w * scale, scale * r);
+        let lw = w2 + 2 * pad;
+        assert_eq!(lines.len(), (h + 2 * r) * lw, "the lines buffer");
+        assert_eq!(dst.len(), h * scale * w2, "one output plane");
+        assert_eq!(weights.len(), h * scale * taps * w2, "the tap weights");
+        // `lines[(y + r) * lw + pad + j]` is input row y up-sampled to output column j.
+        for (y, row) in src.chunks_exact(w).enumerate() {
+            let line = &mut lines[(y + r) * lw + pad..][..w2];
+            for (d, &v) in line.chunks_exact_mut(scale).zip(row) {
+                d.fill(v);
+            }
+        }
+        for (i, out) in dst.chunks_exact_mut(w2).enumerate() {
+            let wrows = &weights[i * taps * w2..(i + 1) * taps * w2];
+            let mut j0 = 0;
+            while j0 < w2 {
+                let n = (w2 - j0).min(64);
+                let masks: [__mmask16; 4] =
+                    std::array::from_fn(|v| ((1u32 << n.saturating_sub(16 * v).min(16)) - 1) as __mmask16);
+                let mut acc = [_mm512_setzero_ps(); 4];
+                for ky in 0..k_up {
+                    // Tap row ky of output row i reads input row i / scale + ky - r: line
+                    // i / scale + ky of the padded buffer.
+                    let line = &lines[(i / scale + ky) * lw..][..lw];
+                    for kx in 0..k_up {
+                        // Tap column kx of output column j: the line at j + kx * scale (the
+                        // up-sampled neighbour kx - r input columns away).
+                        let vals = &line[kx * scale + j0..kx * scale + j0 + n];
+                        let wts = &wrows[(ky * k_up + kx) * w2 + j0..][..n];
+                        for v in 0..n.div_ceil(16) {
+                            // SAFETY: the masks cover the `n` values of `vals` and `wts`.
+                            unsafe {
+                                let x = _mm512_maskz_loadu_ps(masks[v], vals.as_ptr().add(16 * v));
+                                let wt = _mm512_maskz_loadu_ps(masks[v], wts.as_ptr().add(16 * v));
+                                acc[v] = _mm512_fmadd_ps(wt, x, acc[v]);
+                            }
+                        }
+                    }
+                }
+                for v in 0..n.div_ceil(16) {
+                    // SAFETY: the mask covers the outputs of vector v among the `n` from j0.
+                    unsafe { _mm512_mask_storeu_ps(out[j0..].as_mut_ptr().add(16 * v), masks[v], acc[v]) };
+                }
+                j0 += n;
+            }
+        }
+    }
 }
 
 struct Weights;

@@ -129,7 +129,6 @@ impl Conv {
         if self.g == self.c1 && self.c1 == self.c2 {
             return depthwise::forward(self, x, ho, wo);
         }
-        let mut out = Tensor::zeros(self.c2, ho, wo);
         let n = ho * wo;
         let (cin, cout) = (self.c1 / self.g, self.c2 / self.g);
         let kdim = cin * self.k * self.k;
@@ -144,47 +143,55 @@ impl Conv {
             rows = rows.min(ho.div_ceil(2 * threads)).max(1);
         }
         let bands = ho.div_ceil(rows);
-        let split = if direct {
-            std::borrow::Cow::Borrowed(x)
-        } else {
+        // Strided k x k products read column-phase-split rows, except where the kernel gathers
+        // stride 2 itself (bf16).
+        let split = !direct && self.s > 1 && !(self.s == 2 && self.packed.iter().all(|p| p.reads_stride2_plain()));
+        let input = if split {
             split_columns(x, self.s)
+        } else {
+            std::borrow::Cow::Borrowed(x)
         };
-        let output = BandOutput(out.data.as_mut_ptr());
-        let band = |b: usize| {
-            let (y0, y1) = (b * rows, ((b + 1) * rows).min(ho));
-            let (c0, width) = (y0 * wo, (y1 - y0) * wo);
-            for (grp, weights) in self.packed.iter().enumerate() {
-                let bias = &self.bias[grp * cout..(grp + 1) * cout];
-                // Rows [grp * cout, (grp + 1) * cout) x columns [c0, c0 + width) of the c2 x n
-                // output; no other band writes these columns.
-                let dst = output.at(grp * cout * n + c0);
-                let pixels = if direct {
-                    Pixels::Rows {
-                        ptr: x.data[grp * cin * n + c0..].as_ptr(),
-                        ld: n,
-                    }
-                } else {
-                    Pixels::Patches {
-                        x: &split,
-                        c0: grp * cin,
-                        first: c0,
-                        k: self.k,
-                        s: self.s,
-                        p: self.p,
-                        wo,
-                    }
-                };
-                // SAFETY: direct rows are cin rows of `width` at stride n from channel grp * cin,
-                // column c0 (inside `x`); `dst` as above.
-                unsafe { weights.product(pixels, width, dst, n, bias, self.act) };
+        let write = |out: *mut f32| {
+            let output = BandOutput(out);
+            let band = |b: usize| {
+                let (y0, y1) = (b * rows, ((b + 1) * rows).min(ho));
+                let (c0, width) = (y0 * wo, (y1 - y0) * wo);
+                for (grp, weights) in self.packed.iter().enumerate() {
+                    let bias = &self.bias[grp * cout..(grp + 1) * cout];
+                    // Rows [grp * cout, (grp + 1) * cout) x columns [c0, c0 + width) of the c2 x n
+                    // output; no other band writes these columns.
+                    let dst = output.at(grp * cout * n + c0);
+                    let pixels = if direct {
+                        Pixels::Rows {
+                            ptr: x.data[grp * cin * n + c0..].as_ptr(),
+                            ld: n,
+                        }
+                    } else {
+                        Pixels::Patches {
+                            x: &input,
+                            c0: grp * cin,
+                            first: c0,
+                            k: self.k,
+                            s: self.s,
+                            p: self.p,
+                            wo,
+                            split,
+                        }
+                    };
+                    // SAFETY: direct rows are cin rows of `width` at stride n from channel grp * cin,
+                    // column c0 (inside `x`); `dst` as above.
+                    unsafe { weights.product(pixels, width, dst, n, bias, self.act) };
+                }
+            };
+            if parallel && bands > 1 {
+                (0..bands).into_par_iter().for_each(band);
+            } else {
+                (0..bands).for_each(band);
             }
         };
-        if parallel && bands > 1 {
-            (0..bands).into_par_iter().for_each(band);
-        } else {
-            (0..bands).for_each(band);
-        }
-        out
+        // SAFETY: the bands cover every output row, the groups every channel, and each product
+        // writes all its rows and columns.
+        unsafe { Tensor::written_by(self.c2, ho, wo, write) }
     }
 }
 

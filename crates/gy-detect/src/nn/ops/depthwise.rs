@@ -25,9 +25,21 @@ const PARALLEL_MACS: usize = 1 << 27;
 pub(super) fn forward(conv: &Conv, x: &Tensor, ho: usize, wo: usize) -> Tensor {
     let mut out = Tensor::zeros(conv.c2, ho, wo);
     let kk = conv.k * conv.k;
-    let per_channel = |(c, dst): (usize, &mut [f32])| {
+    // One padded-channel buffer per thread, zeroed once: every channel writes the same
+    // interior cells, so the padding stays zero (a buffer per channel cost more than the
+    // filter on GY's 10 x 8 maps).
+    let len = padded_len(conv, x.h, wo);
+    let per_channel = |padded: &mut Vec<f32>, (c, dst): (usize, &mut [f32])| {
         let weights = &conv.weight[c * kk..(c + 1) * kk];
-        let args = (conv, x.plane(c), (x.h, x.w), weights, conv.bias[c], dst, (ho, wo));
+        let args = (
+            conv,
+            x.plane(c),
+            (x.h, x.w),
+            weights,
+            conv.bias[c],
+            (dst, &mut padded[..]),
+            (ho, wo),
+        );
         match wo.div_ceil(16) {
             1 => fast_path::<Channel<16>, _>(args),
             2 => fast_path::<Channel<32>, _>(args),
@@ -36,11 +48,25 @@ pub(super) fn forward(conv: &Conv, x: &Tensor, ho: usize, wo: usize) -> Tensor {
         }
     };
     if rayon::current_num_threads() > 1 && x.c * ho * wo * kk >= PARALLEL_MACS {
-        out.data.par_chunks_mut(ho * wo).enumerate().for_each(per_channel);
+        out.data
+            .par_chunks_mut(ho * wo)
+            .enumerate()
+            .for_each_init(|| vec![0.0f32; len], per_channel);
     } else {
-        out.data.chunks_mut(ho * wo).enumerate().for_each(per_channel);
+        let mut padded = vec![0.0f32; len];
+        out.data
+            .chunks_mut(ho * wo)
+            .enumerate()
+            .for_each(|job| per_channel(&mut padded, job));
     }
     out
+}
+
+/// Values in a channel's padded buffer (see `channel`): `h + 2p` padded rows, each split into
+/// `s` phases of `wo + k / s`, and `BLOCK` spare values at the end (a block always reads a
+/// whole block's worth; the values past the row end feed only outputs that are not stored).
+fn padded_len(conv: &Conv, h: usize, wo: usize) -> usize {
+    (h + 2 * conv.p) * conv.s * (wo + conv.k / conv.s) + BLOCK
 }
 
 /// A channel's filter, its input plane and size, its output plane and size.
@@ -50,7 +76,7 @@ type ChannelArgs<'a> = (
     (usize, usize),
     &'a [f32],
     f32,
-    &'a mut [f32],
+    (&'a mut [f32], &'a mut [f32]),
     (usize, usize),
 );
 
@@ -66,16 +92,13 @@ impl<'a, const B: usize> Kernel<ChannelArgs<'a>> for Channel<B> {
 }
 
 #[inline(always)]
-fn channel<const B: usize>((conv, src, (h, w), weights, bias, dst, (ho, wo)): ChannelArgs) {
+fn channel<const B: usize>((conv, src, (h, w), weights, bias, (dst, padded), (ho, wo)): ChannelArgs) {
     let (k, s, p) = (conv.k, conv.s, conv.p);
     assert!(s == 1 || s == 2, "depthwise stride {s} (yolov5's modules use 1 and 2)");
     // Padded rows, split by column parity for stride 2: `phase` p of padded row r holds padded
     // columns p, p + s, p + 2s, ... Each phase row is long enough for the last output's taps.
-    let hp = h + 2 * p;
     let phase_len = wo + k / s;
-    // `B` spare values at the end: a block always reads `B` taps' worth; the values past the
-    // row end feed only outputs that are not stored.
-    let mut padded = vec![0.0f32; hp * s * phase_len + B];
+    debug_assert_eq!(padded.len(), padded_len(conv, h, wo));
     for (y, srow) in src.chunks_exact(w).enumerate() {
         let row = (y + p) * s;
         if s == 1 {
@@ -92,7 +115,7 @@ fn channel<const B: usize>((conv, src, (h, w), weights, bias, dst, (ho, wo)): Ch
         }
     }
     let block = Block {
-        padded: &padded,
+        padded,
         phase_len,
         k,
         s,
@@ -195,7 +218,8 @@ impl Block<'_> {
 mod avx512 {
     use std::arch::x86_64::*;
 
-    use super::super::{bias_act, Act};
+    use super::super::gemm::avx512::silu16;
+    use super::super::Act;
     use super::Block;
 
     /// Output rows `[oy, oy + R)` into `dst`, `16 V` columns at a time.
@@ -237,11 +261,9 @@ mod avx512 {
             for (r, acc) in acc.iter().enumerate() {
                 let out = &mut dst[r * wo + ox..r * wo + ox + n];
                 for (v, &a) in acc.iter().enumerate() {
+                    let a = if block.act == Act::Silu { silu16(a) } else { a };
                     // SAFETY: the mask covers the part of `out`'s n values in vector v.
                     unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(16 * v), masks[v], a) };
-                }
-                if block.act == Act::Silu {
-                    bias_act((out, 0.0, Act::Silu));
                 }
             }
             ox += n;

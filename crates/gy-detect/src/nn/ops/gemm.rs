@@ -22,8 +22,10 @@ pub enum Pixels<'a> {
     /// `k` rows of `n` values, row `r` at `ptr + r * ld` (the caller vouches for the memory).
     Rows { ptr: *const f32, ld: usize },
     /// The im2col matrix of a `k x k` convolution (stride `s`, padding `p`) over the channels
-    /// of `x` from `c0`, whose rows are split into column phases ([`split_columns`]): row `(c, ky, kx)`, column `(oy, ox) - first` of a `wo`-wide output
-    /// map (`first` lets a band of output rows start at its own first pixel).
+    /// of `x` from `c0`: row `(c, ky, kx)`, column `(oy, ox) - first` of a `wo`-wide output
+    /// map (`first` lets a band of output rows start at its own first pixel). With `split`,
+    /// the rows of `x` are split into column phases ([`split_columns`]), which the fp32
+    /// kernel needs for strides above 1; the bf16 one reads stride 2 from the plain map.
     Patches {
         x: &'a Tensor,
         c0: usize,
@@ -32,6 +34,7 @@ pub enum Pixels<'a> {
         s: usize,
         p: usize,
         wo: usize,
+        split: bool,
     },
 }
 
@@ -65,6 +68,46 @@ pub fn split_columns(x: &Tensor, s: usize) -> std::borrow::Cow<'_, Tensor> {
         }
     }
     std::borrow::Cow::Owned(out)
+}
+
+/// Where row `r` (= input channel, ky, kx) of a k x k convolution's im2col matrix reads:
+/// output pixel `(oy, ox)` with `lo <= ox < hi` reads the value at `plane + (oy s + dy) w +
+/// ox step + col` of `x.data` when that row exists (the others are padding, zero). `step` is
+/// 1 in a column-phase-split tensor (each tap's columns are a contiguous run) and the stride
+/// in a plain one.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Tap {
+    pub plane: usize,
+    pub dy: isize,
+    pub col: isize,
+    pub step: usize,
+    pub lo: usize,
+    pub hi: usize,
+}
+
+impl Tap {
+    /// Row `r` of the convolution `(k, s, p)` over the channels of `x` from `c0`, `wo` outputs
+    /// a row; `split`: whether the rows of `x` are split into column phases.
+    pub fn new(x: &Tensor, c0: usize, (k, s, p): (usize, usize, usize), wo: usize, r: usize, split: bool) -> Tap {
+        let (c, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+        let off = kx as isize - p as isize;
+        let (lo, hi) = valid_columns(off, s, x.w, wo);
+        let (col, step) = if split {
+            // Input column ox * s + off lies in phase off mod s at ox + off div s.
+            let (phase, shift) = (off.rem_euclid(s as isize) as usize, off.div_euclid(s as isize));
+            (phase_start(phase, x.w, s) as isize + shift, 1)
+        } else {
+            (off, s)
+        };
+        Tap {
+            plane: (c0 + c) * x.h * x.w,
+            dy: ky as isize - p as isize,
+            col,
+            step,
+            lo,
+            hi,
+        }
+    }
 }
 
 impl Pixels<'_> {
@@ -103,29 +146,24 @@ impl Pixels<'_> {
                 s,
                 p,
                 wo,
+                split,
             } => {
+                assert!(split || s == 1, "the fp32 gather reads column-phase-split rows");
                 for kk in 0..kc {
-                    let r = k0 + kk;
-                    let (c, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+                    let tap = Tap::new(x, c0, (k, s, p), wo, k0 + kk, true);
                     let row = &mut dst[kk * ld..kk * ld + ld.max(cols)];
                     row.fill(0.0);
-                    let src = x.plane(c0 + c);
-                    let off = kx as isize - p as isize;
-                    let (lo, hi) = valid_columns(off, s, x.w, wo);
-                    // Input column ox * s + off lies in phase off mod s at ox + off div s.
-                    let (phase, shift) = (off.rem_euclid(s as isize) as usize, off.div_euclid(s as isize));
-                    let base = phase_start(phase, x.w, s);
                     // The block's columns, one run per output row it touches.
                     let mut j = 0;
                     while j < cols {
                         let (oy, ox) = ((first + n0 + j) / wo, (first + n0 + j) % wo);
                         let run = (wo - ox).min(cols - j);
-                        let iy = (oy * s + ky) as isize - p as isize;
-                        let (a, b) = (ox.max(lo), (ox + run).min(hi));
+                        let iy = (oy * s) as isize + tap.dy;
+                        let (a, b) = (ox.max(tap.lo), (ox + run).min(tap.hi));
                         if iy >= 0 && (iy as usize) < x.h && a < b {
-                            let start = iy as usize * x.w + base + (a as isize + shift) as usize;
+                            let start = tap.plane + iy as usize * x.w + (a as isize + tap.col) as usize;
                             let out = &mut row[j + a - ox..j + b - ox];
-                            copy(out, &src[start..start + (b - a)]);
+                            copy(out, &x.data[start..start + (b - a)]);
                         }
                         j += run;
                     }
@@ -178,6 +216,12 @@ impl PackedWeights {
     /// [`super::amx::available`]).
     pub fn use_bf16(&mut self) {
         self.amx = Some(super::amx::AmxWeights::new(self.m, self.k, &self.rows));
+    }
+
+    /// Whether [`PackedWeights::product`] reads `Pixels::Patches` of stride 2 from the plain
+    /// map (the bf16 kernel does; the fp32 one needs its rows split into column phases).
+    pub fn reads_stride2_plain(&self) -> bool {
+        self.amx.is_some()
     }
 
     /// `c[m x n] = act(A . B + bias)` for `n` columns of `b`, `c` with row stride `ldc`.
@@ -304,6 +348,38 @@ pub(super) mod avx512 {
                 }
             }
         }
+    }
+
+    /// `x / (1 + e^-x)` on 16 lanes: `ops::fast_exp`'s polynomial with `vscalefps` for the
+    /// power of two, the division as `vrcp14ps` and one Newton step (within 2 ulp of the
+    /// division, at a fraction of its cost: the epilogue of a narrow layer on AMX tiles costs
+    /// more than its product otherwise).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(in crate::nn::ops) fn silu16(x: __m512) -> __m512 {
+        let t = _mm512_min_ps(
+            _mm512_max_ps(_mm512_sub_ps(_mm512_setzero_ps(), x), _mm512_set1_ps(-87.0)),
+            _mm512_set1_ps(88.0),
+        );
+        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(
+            t,
+            _mm512_set1_ps(std::f32::consts::LOG2_E),
+        ));
+        let r = _mm512_fnmadd_ps(
+            n,
+            _mm512_set1_ps(-2.121_944_4e-4),
+            _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693_359_4), t),
+        );
+        let mut p = _mm512_set1_ps(1.987_569_1e-4);
+        for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 0.166_666_65, 0.5] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        }
+        let one = _mm512_set1_ps(1.0);
+        let e = _mm512_scalef_ps(_mm512_fmadd_ps(_mm512_mul_ps(p, r), r, _mm512_add_ps(r, one)), n);
+        let d = _mm512_add_ps(one, e);
+        let q = _mm512_rcp14_ps(d);
+        let q = _mm512_mul_ps(q, _mm512_fnmadd_ps(d, q, _mm512_set1_ps(2.0)));
+        _mm512_mul_ps(x, q)
     }
 
     /// One row split into its even then its odd columns (`split_columns` for stride 2), 32

@@ -4,32 +4,45 @@ use crate::nn::tensor::Tensor;
 
 /// Max-pooling with a `k x k` window, stride 1, padding `k / 2` (SPPF's), as a row pass then a
 /// column pass: the maximum over a square is the maximum of the row maxima, exactly.
+///
+/// Each pass runs over a whole plane padded with -inf, as one long elementwise maximum of
+/// shifted slices (vectorised), not window by window: SPPF pools GY's 10 x 8 maps, where
+/// per-row and per-window loops cost ten times the comparisons.
 pub fn maxpool_same(x: &Tensor, k: usize) -> Tensor {
     let r = k / 2;
     let (h, w) = (x.h, x.w);
-    let mut rows = vec![0.0f32; h * w];
+    // Row pass: rows of w + 2r with r -inf on each side, back to back; the maximum of the k
+    // values from flat index j is output (y, xx) for j = y (w + 2r) + xx.
+    let wp = w + 2 * r;
+    let mut padded = vec![f32::NEG_INFINITY; h * wp];
+    let mut row_max = vec![0.0f32; h * wp - 2 * r];
+    // Column pass: the row maxima with r rows of -inf above and below.
+    let mut rows = vec![f32::NEG_INFINITY; (h + 2 * r) * w];
     let mut out = Tensor::zeros(x.c, h, w);
-    for c in 0..x.c {
-        let src = x.plane(c);
-        for y in 0..h {
-            let (srow, drow) = (&src[y * w..(y + 1) * w], &mut rows[y * w..(y + 1) * w]);
-            for (xx, d) in drow.iter_mut().enumerate() {
-                let window = &srow[xx.saturating_sub(r)..(xx + r + 1).min(w)];
-                *d = window.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            }
+    for (src, dst) in x.data.chunks_exact(h * w).zip(out.data.chunks_exact_mut(h * w)) {
+        for (p, s) in padded.chunks_exact_mut(wp).zip(src.chunks_exact(w)) {
+            p[r..r + w].copy_from_slice(s);
         }
-        let dst = &mut out.data[c * h * w..(c + 1) * h * w];
-        for y in 0..h {
-            let drow = &mut dst[y * w..(y + 1) * w];
-            drow.copy_from_slice(&rows[y.saturating_sub(r) * w..][..w]);
-            for yy in y.saturating_sub(r) + 1..(y + r + 1).min(h) {
-                for (d, &v) in drow.iter_mut().zip(&rows[yy * w..(yy + 1) * w]) {
-                    *d = d.max(v);
-                }
-            }
+        max_of_shifts(&padded, 1, k, &mut row_max);
+        for (y, m) in rows[r * w..(r + h) * w].chunks_exact_mut(w).enumerate() {
+            m.copy_from_slice(&row_max[y * wp..y * wp + w]);
         }
+        max_of_shifts(&rows, w, k, dst);
     }
     out
+}
+
+/// `dst[j] = max over t < k of src[j + t * step]`.
+fn max_of_shifts(src: &[f32], step: usize, k: usize, dst: &mut [f32]) {
+    dst.copy_from_slice(&src[..dst.len()]);
+    for t in 1..k {
+        let shifted = &src[t * step..t * step + dst.len()];
+        // `if v > d` rather than f32::max: the same on these (NaN-free) values, and a plain
+        // compare-and-select that vectorises.
+        dst.iter_mut()
+            .zip(shifted)
+            .for_each(|(d, &v)| *d = if v > *d { v } else { *d });
+    }
 }
 
 /// Nearest-neighbour up-sampling by an integer factor.
