@@ -202,7 +202,9 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--out", default="bench/out")
+    ap.add_argument("--precisions", default="fp32", help="gyslam precisions to time, comma-separated (fp32,bf16)")
     a = ap.parse_args()
+    precisions = a.precisions.split(",")
     os.makedirs(a.out, exist_ok=True)
     report = {"onnxruntime": ort.__version__, "checks": {}, "ms_median": {}}
     for model, wfile, iofile in [("yolov5s", "yolov5s_nc3.safetensors", "yolov5s_nc3_io.safetensors"), ("gy", "gy_nc3.safetensors", "gy_nc3_io.safetensors")]:
@@ -219,13 +221,16 @@ def main():
         for (h, w) in [(640, 640), (256, 320)]:
             graph = build(arch, weights, h, w)
             for threads in (1, 2):
-                ort_ms, ours_ms = [], []
+                ort_ms, ours_ms = [], {p: [] for p in precisions}
                 for _ in range(a.rounds):
                     ort_ms.append(time_ort(graph, h, w, threads, a.runs))
-                    out = subprocess.run([a.gyslam, "bench", "detect", "--model", model, "--imgsz", f"{w}x{h}", "--threads", str(threads), "--runs", str(a.runs), "--json"], capture_output=True, text=True, check=True)
-                    ours_ms.append(json.loads(out.stdout)["ms_median"])
+                    for p in precisions:
+                        out = subprocess.run([a.gyslam, "bench", "detect", "--model", model, "--imgsz", f"{w}x{h}", "--threads", str(threads), "--runs", str(a.runs), "--precision", p, "--json"], capture_output=True, text=True, check=True)
+                        ours_ms[p].append(json.loads(out.stdout)["ms_median"])
                 key = f"{model} {w}x{h} {threads} thread(s)"
-                report["ms_median"][key] = {"onnxruntime": statistics.median(ort_ms), "gyslam": statistics.median(ours_ms)}
+                report["ms_median"][key] = {"onnxruntime": statistics.median(ort_ms)}
+                for p in precisions:
+                    report["ms_median"][key]["gyslam" if p == "fp32" else f"gyslam {p}"] = statistics.median(ours_ms[p])
                 print(key, report["ms_median"][key], flush=True)
     with open(os.path.join(a.out, "detector_vs_onnxruntime.json"), "w") as f:
         json.dump(report, f, indent=2)

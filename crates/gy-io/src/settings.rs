@@ -6,7 +6,7 @@
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
-//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs` and `Detector.Precision` (fp32 or bf16). Unknown keys
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs` and `Detector.Precision` (auto, fp32 or bf16). Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 use crate::opencv_yaml::{YamlDoc, YamlValue};
@@ -57,9 +57,30 @@ pub struct DetectorSettings {
     /// A frame whose detection takes longer is tracked without boxes (`Detector.TimeoutMs`;
     /// not applied in `--sequential` runs, which wait, to stay reproducible).
     pub timeout_ms: f64,
-    /// Run the network's convolution products in bf16 on AMX tiles where the CPU has them
-    /// (`Detector.Precision: bf16`; default `fp32`, exact).
-    pub bf16: bool,
+    /// The arithmetic of the network's convolution products (`Detector.Precision`).
+    pub precision: DetectorPrecision,
+}
+
+/// `Detector.Precision`: the detector network's arithmetic in the SLAM pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DetectorPrecision {
+    /// bf16 where the CPU has AMX tiles, else fp32 (the default: on the shipped model bf16
+    /// scores the same mAP and takes half the time, docs/BENCHMARKS.md).
+    Auto,
+    /// Exact single precision everywhere.
+    Fp32,
+    /// bf16 on AMX tiles; fp32 with a warning on CPUs without them.
+    Bf16,
+}
+
+impl DetectorPrecision {
+    pub fn name(self) -> &'static str {
+        match self {
+            DetectorPrecision::Auto => "auto",
+            DetectorPrecision::Fp32 => "fp32",
+            DetectorPrecision::Bf16 => "bf16",
+        }
+    }
 }
 
 impl Default for DetectorSettings {
@@ -71,7 +92,7 @@ impl Default for DetectorSettings {
             dynamic_classes: vec![0, 1],
             conf_threshold: 0.25,
             timeout_ms: 250.0,
-            bf16: false,
+            precision: DetectorPrecision::Auto,
         }
     }
 }
@@ -184,16 +205,17 @@ impl Reader<'_> {
             }
         };
         let precision_key = "Detector.Precision";
-        let bf16 = match self.scalar(precision_key)? {
-            None => defaults.bf16,
+        let precision = match self.scalar(precision_key)? {
+            None => defaults.precision,
             Some((v, line)) => match v.trim_matches(|c| c == '"' || c == '\'').to_ascii_lowercase().as_str() {
-                "fp32" => false,
-                "bf16" => true,
+                "auto" => DetectorPrecision::Auto,
+                "fp32" => DetectorPrecision::Fp32,
+                "bf16" => DetectorPrecision::Bf16,
                 other => {
                     return Err(IoError::parse(
                         self.path,
                         line,
-                        format!("`{precision_key}` must be fp32 or bf16, found `{other}`"),
+                        format!("`{precision_key}` must be auto, fp32 or bf16, found `{other}`"),
                     ))
                 }
             },
@@ -202,7 +224,7 @@ impl Reader<'_> {
             dynamic_classes,
             conf_threshold,
             timeout_ms,
-            bf16,
+            precision,
         })
     }
 
@@ -492,11 +514,11 @@ impl Settings {
         let classes: Vec<String> = self.detector.dynamic_classes.iter().map(|c| c.to_string()).collect();
         let _ = write!(
             s,
-            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes; the network's arithmetic\n# (bf16: AMX tiles where the CPU has them)\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\nDetector.Precision: {}\n",
+            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes; the network's arithmetic\n# (auto: bf16 on AMX tiles where the CPU has them, else fp32)\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\nDetector.Precision: {}\n",
             classes.join(", "),
             yaml_float(self.detector.conf_threshold),
             yaml_float(self.detector.timeout_ms),
-            if self.detector.bf16 { "bf16" } else { "fp32" }
+            self.detector.precision.name()
         );
         s
     }
@@ -622,13 +644,22 @@ mod tests {
         assert!(parse(&t).unwrap_err().to_string().contains("TimeoutMs"));
         let conf = format!("{ORBSLAM3_TUM3}Detector.ConfThreshold: 1.5\n");
         assert!(parse(&conf).unwrap_err().to_string().contains("must be in [0, 1]"));
-        assert!(!parse(ORBSLAM3_TUM3).unwrap().detector.bf16);
-        let p = format!("{ORBSLAM3_TUM3}Detector.Precision: bf16\n");
-        let bf16 = parse(&p).unwrap();
-        assert!(bf16.detector.bf16);
-        assert_eq!(parse(&bf16.to_orbslam3_yaml()).unwrap().detector, bf16.detector);
+        assert_eq!(
+            parse(ORBSLAM3_TUM3).unwrap().detector.precision,
+            DetectorPrecision::Auto
+        );
+        for (name, want) in [
+            ("bf16", DetectorPrecision::Bf16),
+            ("fp32", DetectorPrecision::Fp32),
+            ("auto", DetectorPrecision::Auto),
+        ] {
+            let p = format!("{ORBSLAM3_TUM3}Detector.Precision: {name}\n");
+            let parsed = parse(&p).unwrap();
+            assert_eq!(parsed.detector.precision, want);
+            assert_eq!(parse(&parsed.to_orbslam3_yaml()).unwrap().detector, parsed.detector);
+        }
         let p = format!("{ORBSLAM3_TUM3}Detector.Precision: int4\n");
         let e = parse(&p).unwrap_err().to_string();
-        assert!(e.contains("fp32 or bf16") && e.contains("int4"), "{e}");
+        assert!(e.contains("auto, fp32 or bf16") && e.contains("int4"), "{e}");
     }
 }

@@ -109,8 +109,8 @@ impl BoxSource {
     }
 
     /// A network on its own one-thread pool, boxes at `conf_threshold` and above; bf16 where
-    /// the settings ask for it and the CPU has AMX (else fp32, with a warning: settings files
-    /// travel between machines).
+    /// the CPU has AMX and the settings ask for it or leave it to `auto` (the default), else
+    /// fp32 (with a warning where bf16 was asked for: settings files travel between machines).
     fn model(
         mut net: gy_detect::nn::Network,
         imgsz: usize,
@@ -118,8 +118,18 @@ impl BoxSource {
         timeout: Option<Duration>,
         spec: &str,
     ) -> Result<BoxSource, String> {
-        if select.bf16 && !net.use_bf16() {
-            eprintln!("warning: Detector.Precision bf16 needs AMX, which this CPU (or kernel) lacks; running fp32");
+        match select.precision {
+            gy_io::DetectorPrecision::Fp32 => {}
+            gy_io::DetectorPrecision::Auto => {
+                net.use_bf16();
+            }
+            gy_io::DetectorPrecision::Bf16 => {
+                if !net.use_bf16() {
+                    eprintln!(
+                        "warning: Detector.Precision bf16 needs AMX, which this CPU (or kernel) lacks; running fp32"
+                    );
+                }
+            }
         }
         Ok(BoxSource::Model {
             timeout,

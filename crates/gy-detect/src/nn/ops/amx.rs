@@ -653,6 +653,31 @@ mod tests {
         }
     }
 
+    /// Bands shared between threads (each thread configures its own tiles) give the bands'
+    /// results on one thread, bit for bit.
+    #[test]
+    fn threads_do_not_change_bf16_results() {
+        if !available() {
+            eprintln!("skipped: this CPU (or kernel) has no AMX");
+            return;
+        }
+        for (i, shape) in [(32, 64, 3, 1, 1, 1), (32, 64, 3, 2, 1, 1), (64, 128, 1, 1, 0, 1)]
+            .into_iter()
+            .enumerate()
+        {
+            let (mut conv, mut rnd) = random_conv(shape, 50 + i as u64);
+            conv.use_bf16();
+            let x = Tensor::from_vec(shape.0, 160, 128, (0..shape.0 * 160 * 128).map(|_| rnd()).collect());
+            let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+            let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+            assert_eq!(
+                one.install(|| conv.forward(&x)),
+                three.install(|| conv.forward(&x)),
+                "{shape:?}"
+            );
+        }
+    }
+
     /// Whole convolutions, k x k ones included (their pixels gathered from the map, stride 2
     /// through the column phases, groups): bf16 within 2% of the largest output.
     #[test]

@@ -42,10 +42,11 @@ pub struct Conv {
 /// Bytes of column block plus outputs one band aims at (about half an L2 of these Xeons).
 const BAND_BYTES: usize = 768 << 10;
 /// Below this many multiply-adds a layer runs on the calling thread. Measured on the 2-vCPU
-/// VM: splitting layers of 1-32 M multiply-adds made a GY pass slower (waking the pool is
-/// slow in a VM, and the two vCPUs slow each other's AVX-512 work by ~1.3x); only the few
-/// largest layers gain (docs/BENCHMARKS.md).
-const PARALLEL_MACS: usize = 1 << 27;
+/// VM with GY at 320x256 and 640x640, two threads (docs/BENCHMARKS.md): thresholds of 2^18
+/// to 2^24 all beat 2^27 by 20-25% (fp32) and ~8% (bf16); 2^22 keeps the smallest layers,
+/// whose work is shorter than waking the pool, on one thread. (A first measurement, when
+/// the VM's two vCPUs slowed each other's AVX-512 work, had favoured 2^27.)
+const PARALLEL_MACS: usize = 1 << 22;
 
 /// The output buffer shared by the bands; each band writes only its own columns.
 #[derive(Clone, Copy)]

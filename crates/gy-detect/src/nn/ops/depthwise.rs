@@ -17,10 +17,11 @@ use crate::nn::tensor::Tensor;
 /// rows would otherwise leave most lanes idle).
 const BLOCK: usize = 64;
 /// Below this many multiply-adds a layer runs on the calling thread. Measured on the 2-vCPU
-/// VM: splitting layers of 1-32 M multiply-adds made a GY pass slower (waking the pool is
-/// slow in a VM, and the two vCPUs slow each other's AVX-512 work by ~1.3x); only the few
-/// largest layers gain (docs/BENCHMARKS.md).
-const PARALLEL_MACS: usize = 1 << 27;
+/// VM with GY at 320x256 and 640x640, two threads (docs/BENCHMARKS.md): thresholds of 2^18
+/// to 2^24 all beat 2^27 by 20-25% (fp32) and ~8% (bf16); 2^22 keeps the smallest layers,
+/// whose work is shorter than waking the pool, on one thread. (A first measurement, when
+/// the VM's two vCPUs slowed each other's AVX-512 work, had favoured 2^27.)
+const PARALLEL_MACS: usize = 1 << 22;
 
 pub(super) fn forward(conv: &Conv, x: &Tensor, ho: usize, wo: usize) -> Tensor {
     let mut out = Tensor::zeros(conv.c2, ho, wo);
