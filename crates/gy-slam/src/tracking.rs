@@ -334,19 +334,33 @@ impl Tracker {
             frame.outlier[i] = false;
         }
         if dropped > 0 {
-            let (indices, observations) = self.observations(map, frame);
-            let result = optimize_pose(&pose, &observations, &self.rig);
-            frame.pose = Some(result.pose);
-            let mut inliers = 0;
-            for (&i, &inlier) in indices.iter().zip(&result.inliers) {
-                frame.outlier[i] = !inlier;
-                if inlier {
-                    let p = frame.points[i].expect("an observation has a point");
-                    inliers += map.point(p).is_some_and(|mp| !mp.observations.is_empty()) as usize;
-                }
+            let (inliers, outliers) = self.optimise_matches(map, frame, &pose);
+            for &i in &outliers {
+                frame.outlier[i] = true;
             }
-            self.inliers = inliers;
+            for &i in &inliers {
+                frame.outlier[i] = false;
+            }
+            self.inliers = inliers.iter().filter(|&&i| observed(map, frame.points[i])).count();
         }
+    }
+
+    /// Optimise the frame's pose from `start` over its matches (sets `frame.pose`); returns
+    /// the matched keypoints' indices as inliers and outliers, for the caller to apply its
+    /// policy (mark or drop the outliers, count the inliers).
+    fn optimise_matches(&self, map: &Map, frame: &mut Frame, start: &Se3) -> (Vec<usize>, Vec<usize>) {
+        let (indices, observations) = self.observations(map, frame);
+        let result = optimize_pose(start, &observations, &self.rig);
+        frame.pose = Some(result.pose);
+        let (mut inliers, mut outliers) = (Vec::new(), Vec::new());
+        for (&i, &inlier) in indices.iter().zip(&result.inliers) {
+            if inlier {
+                inliers.push(i);
+            } else {
+                outliers.push(i);
+            }
+        }
+        (inliers, outliers)
     }
 
     /// Lost: relocalise against the whole map (candidate keyframes, RANSAC, pose
@@ -358,21 +372,12 @@ impl Tracker {
     /// Optimise from `start`; drop the outliers' matches. Returns the inliers that are map
     /// points with observers.
     fn optimise_and_discard(&mut self, map: &mut Map, frame: &mut Frame, start: &Se3) -> usize {
-        let (indices, observations) = self.observations(map, frame);
-        let result = optimize_pose(start, &observations, &self.rig);
-        frame.pose = Some(result.pose);
+        let (inliers, outliers) = self.optimise_matches(map, frame, start);
         frame.outlier.fill(false);
-        let mut good = 0;
-        for (&i, &inlier) in indices.iter().zip(&result.inliers) {
-            if inlier {
-                good += frame.points[i]
-                    .and_then(|p| map.point(p))
-                    .is_some_and(|mp| !mp.observations.is_empty()) as usize;
-            } else {
-                frame.points[i] = None;
-            }
+        for i in outliers {
+            frame.points[i] = None;
         }
-        good
+        inliers.iter().filter(|&&i| observed(map, frame.points[i])).count()
     }
 
     /// The frame's matches as pose-optimiser observations, with their keypoint indices.
@@ -422,20 +427,17 @@ impl Tracker {
             self.params.local_window
         };
         search_local_points(frame, &predicted, th, map, &self.rig);
-        let (indices, observations) = self.observations(map, frame);
-        let result = optimize_pose(&pose, &observations, &self.rig);
-        frame.pose = Some(result.pose);
+        let (matched_inliers, outliers) = self.optimise_matches(map, frame, &pose);
         frame.outlier.fill(false);
+        for i in outliers {
+            frame.outlier[i] = true;
+        }
         let mut inliers = 0;
-        for (&i, &inlier) in indices.iter().zip(&result.inliers) {
-            if inlier {
-                let p = frame.points[i].expect("an observation has a point");
-                if let Some(mp) = map.point_mut(p) {
-                    mp.found += 1;
-                    inliers += (!mp.observations.is_empty()) as usize;
-                }
-            } else {
-                frame.outlier[i] = true;
+        for i in matched_inliers {
+            let p = frame.points[i].expect("an observation has a point");
+            if let Some(mp) = map.point_mut(p) {
+                mp.found += 1;
+                inliers += (!mp.observations.is_empty()) as usize;
             }
         }
         self.inliers = inliers;
@@ -564,4 +566,12 @@ impl Tracker {
         self.last_keyframe_frame = frame.id;
         id
     }
+}
+
+/// Whether a keypoint's match is a map point that keyframes observe (what the trackers count as
+/// an inlier).
+fn observed(map: &Map, point: Option<MapPointId>) -> bool {
+    point
+        .and_then(|p| map.point(p))
+        .is_some_and(|mp| !mp.observations.is_empty())
 }
