@@ -48,7 +48,15 @@ pub fn plot_results(csv: &Path, png: &Path) -> Result<()> {
                 .x_label_area_size(24)
                 .y_label_area_size(48)
                 .build_cartesian_2d(x0..x1, (lo - pad)..(hi + pad))?;
-            chart.configure_mesh().light_line_style(WHITE).x_desc("epoch").draw()?;
+            // Whole epochs, at most six labels: plotters' default ("10.0", "15.0", ...) ran
+            // together in a 300-pixel cell once runs passed 40 epochs.
+            chart
+                .configure_mesh()
+                .light_line_style(WHITE)
+                .x_labels(6)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .x_desc("epoch")
+                .draw()?;
             chart.draw_series(LineSeries::new(pts.iter().copied(), BLUE.stroke_width(2)))?;
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))?;
         }
