@@ -21,11 +21,26 @@ pub fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) ->
     #[cfg(target_arch = "x86_64")]
     if super::avx512_allowed() {
         let len = avx512::lines_len((x.h, x.w), scale, k_up);
-        out.data.par_chunks_mut(h2 * w2).enumerate().for_each_init(
-            || vec![0.0f32; len],
-            |lines, (c, dst)| {
+        let block = avx512::CHANNELS;
+        out.data.par_chunks_mut(block * h2 * w2).enumerate().for_each_init(
+            || vec![0.0f32; block * len],
+            |lines, (b, dst)| {
+                let channels = dst.len() / (h2 * w2);
+                let src = &x.data[b * block * x.h * x.w..][..channels * x.h * x.w];
                 // SAFETY: the CPU has AVX-512F (checked just above).
-                unsafe { avx512::reassemble(x.plane(c), (x.h, x.w), &weights, (scale, k_up), dst, lines) }
+                unsafe {
+                    if channels == block {
+                        avx512::reassemble::<{ avx512::CHANNELS }>(src, (x.h, x.w), &weights, (scale, k_up), dst, lines)
+                    } else {
+                        for ((s, d), l) in src
+                            .chunks_exact(x.h * x.w)
+                            .zip(dst.chunks_exact_mut(h2 * w2))
+                            .zip(lines.chunks_exact_mut(len))
+                        {
+                            avx512::reassemble::<1>(s, (x.h, x.w), &weights, (scale, k_up), d, l)
+                        }
+                    }
+                }
             },
         );
         return out;
@@ -53,14 +68,17 @@ mod avx512 {
         (h + 2 * r) * (w * scale + 2 * scale * r)
     }
 
-    /// One channel, as `super::reassemble`; `lines` is a zeroed buffer of `lines_len` values
-    /// that earlier channels may have used (they write only the cells written here, so the
-    /// padding stays zero).
+    /// Channels reassembled together: each tap's weights are loaded once for all of them.
+    pub(super) const CHANNELS: usize = 4;
+
+    /// `C` channels (planes back to back in `src` and `dst`), as `super::reassemble`; `lines`
+    /// is a zeroed buffer of `C * lines_len` values that earlier blocks may have used (they
+    /// write only the cells written here, so the padding stays zero).
     ///
     /// # Safety
     /// The CPU must have AVX-512F.
     #[target_feature(enable = "avx512f,avx2,fma")]
-    pub(super) unsafe fn reassemble(
+    pub(super) unsafe fn reassemble<const C: usize>(
         src: &[f32],
         (h, w): (usize, usize),
         weights: &[f32],
@@ -71,46 +89,60 @@ mod avx512 {
         let (taps, r) = (k_up * k_up, k_up / 2);
         let (w2, pad) = (w * scale, scale * r);
         let lw = w2 + 2 * pad;
-        assert_eq!(lines.len(), (h + 2 * r) * lw, "the lines buffer");
-        assert_eq!(dst.len(), h * scale * w2, "one output plane");
+        let len = (h + 2 * r) * lw;
+        let (plane, out_plane) = (h * w, h * scale * w2);
+        assert_eq!(lines.len(), C * len, "the lines buffers");
+        assert_eq!(src.len(), C * plane, "C input planes");
+        assert_eq!(dst.len(), C * out_plane, "C output planes");
         assert_eq!(weights.len(), h * scale * taps * w2, "the tap weights");
-        // `lines[(y + r) * lw + pad + j]` is input row y up-sampled to output column j.
-        for (y, row) in src.chunks_exact(w).enumerate() {
-            let line = &mut lines[(y + r) * lw + pad..][..w2];
-            for (d, &v) in line.chunks_exact_mut(scale).zip(row) {
-                d.fill(v);
+        // `lines[c][(y + r) * lw + pad + j]` is channel c's input row y up-sampled to output
+        // column j.
+        for (c, lines) in lines.chunks_exact_mut(len).enumerate() {
+            for (y, row) in src[c * plane..(c + 1) * plane].chunks_exact(w).enumerate() {
+                let line = &mut lines[(y + r) * lw + pad..][..w2];
+                for (d, &v) in line.chunks_exact_mut(scale).zip(row) {
+                    d.fill(v);
+                }
             }
         }
-        for (i, out) in dst.chunks_exact_mut(w2).enumerate() {
+        for i in 0..h * scale {
             let wrows = &weights[i * taps * w2..(i + 1) * taps * w2];
             let mut j0 = 0;
             while j0 < w2 {
-                let n = (w2 - j0).min(64);
-                let masks: [__mmask16; 4] =
+                let n = (w2 - j0).min(32);
+                let masks: [__mmask16; 2] =
                     std::array::from_fn(|v| ((1u32 << n.saturating_sub(16 * v).min(16)) - 1) as __mmask16);
-                let mut acc = [_mm512_setzero_ps(); 4];
+                let vectors = n.div_ceil(16);
+                let mut acc = [[_mm512_setzero_ps(); 2]; C];
                 for ky in 0..k_up {
                     // Tap row ky of output row i reads input row i / scale + ky - r: line
-                    // i / scale + ky of the padded buffer.
-                    let line = &lines[(i / scale + ky) * lw..][..lw];
+                    // i / scale + ky of the padded buffers.
+                    let row = (i / scale + ky) * lw;
                     for kx in 0..k_up {
                         // Tap column kx of output column j: the line at j + kx * scale (the
                         // up-sampled neighbour kx - r input columns away).
-                        let vals = &line[kx * scale + j0..kx * scale + j0 + n];
+                        let at = row + kx * scale + j0;
                         let wts = &wrows[(ky * k_up + kx) * w2 + j0..][..n];
-                        for v in 0..n.div_ceil(16) {
-                            // SAFETY: the masks cover the `n` values of `vals` and `wts`.
+                        for v in 0..vectors {
+                            // SAFETY: the masks cover the `n` values of `wts` and of each
+                            // channel's line from `at` (inside its buffer: at + n <= len).
                             unsafe {
-                                let x = _mm512_maskz_loadu_ps(masks[v], vals.as_ptr().add(16 * v));
                                 let wt = _mm512_maskz_loadu_ps(masks[v], wts.as_ptr().add(16 * v));
-                                acc[v] = _mm512_fmadd_ps(wt, x, acc[v]);
+                                for (c, acc) in acc.iter_mut().enumerate() {
+                                    let line = &lines[c * len + at..c * len + at + n];
+                                    let x = _mm512_maskz_loadu_ps(masks[v], line.as_ptr().add(16 * v));
+                                    acc[v] = _mm512_fmadd_ps(wt, x, acc[v]);
+                                }
                             }
                         }
                     }
                 }
-                for v in 0..n.div_ceil(16) {
-                    // SAFETY: the mask covers the outputs of vector v among the `n` from j0.
-                    unsafe { _mm512_mask_storeu_ps(out[j0..].as_mut_ptr().add(16 * v), masks[v], acc[v]) };
+                for (c, acc) in acc.iter().enumerate() {
+                    let out = &mut dst[c * out_plane + i * w2 + j0..][..n];
+                    for v in 0..vectors {
+                        // SAFETY: the mask covers the outputs of vector v among the `n`.
+                        unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(16 * v), masks[v], acc[v]) };
+                    }
                 }
                 j0 += n;
             }
