@@ -154,6 +154,14 @@ impl Map {
         self.points.get(id.0 as usize).and_then(Option::as_ref)
     }
 
+    /// Whether a keypoint's match `point` is a map point that keyframes observe: what tracking
+    /// counts as an inlier, and what makes a keypoint no longer free for the searches.
+    pub fn observed(&self, point: Option<MapPointId>) -> bool {
+        point
+            .and_then(|p| self.point(p))
+            .is_some_and(|mp| !mp.observations.is_empty())
+    }
+
     pub fn point_mut(&mut self, id: MapPointId) -> Option<&mut MapPoint> {
         self.points.get_mut(id.0 as usize).and_then(Option::as_mut)
     }

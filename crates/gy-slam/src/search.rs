@@ -15,7 +15,7 @@ const HISTOGRAM_BINS: usize = 30;
 
 /// Whether a candidate keypoint of `frame` is free (no map point with observers yet).
 fn free(frame: &Frame, map: &Map, i: usize) -> bool {
-    frame.points[i].is_none_or(|p| map.point(p).is_none_or(|mp| mp.observations.is_empty()))
+    !map.observed(frame.points[i])
 }
 
 /// The best free keypoint for a descriptor among `candidates`, with its distance and the

@@ -341,7 +341,7 @@ impl Tracker {
             for &i in &inliers {
                 frame.outlier[i] = false;
             }
-            self.inliers = inliers.iter().filter(|&&i| observed(map, frame.points[i])).count();
+            self.inliers = inliers.iter().filter(|&&i| map.observed(frame.points[i])).count();
         }
     }
 
@@ -377,7 +377,7 @@ impl Tracker {
         for i in outliers {
             frame.points[i] = None;
         }
-        inliers.iter().filter(|&&i| observed(map, frame.points[i])).count()
+        inliers.iter().filter(|&&i| map.observed(frame.points[i])).count()
     }
 
     /// The frame's matches as pose-optimiser observations, with their keypoint indices.
@@ -566,12 +566,4 @@ impl Tracker {
         self.last_keyframe_frame = frame.id;
         id
     }
-}
-
-/// Whether a keypoint's match is a map point that keyframes observe (what the trackers count as
-/// an inlier).
-fn observed(map: &Map, point: Option<MapPointId>) -> bool {
-    point
-        .and_then(|p| map.point(p))
-        .is_some_and(|mp| !mp.observations.is_empty())
 }

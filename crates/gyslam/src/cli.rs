@@ -641,8 +641,9 @@ pub struct RunArgs {
     pub no_local_ba: bool,
     /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method), only
     /// those on the object, keeping the background behind it, with the motion check
-    /// (`box-depth`, the default: with the shipped GY model it beat `box` on five of the six
-    /// simulator sequences, sitting ones included, see docs/BENCHMARKS.md), or every feature
+    /// (`box-depth`, the default: with the shipped GY model it beats `box` on four of the six
+    /// simulator sequences and catches the people the detector misses, see
+    /// docs/BENCHMARKS.md), or every feature
     /// in boxes whose content moves, keeping still ones (`box-still`).
     #[arg(long, value_enum, default_value = "box-depth")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,

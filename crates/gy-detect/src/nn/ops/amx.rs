@@ -452,8 +452,8 @@ mod tiles {
         }
     }
 
-    /// One im2col row's 32 values of a strip (as two halves), straight from the
-    /// (column-phase-split) map: two plain loads when the strip is inside one row and the
+    /// One im2col row's 32 values of a strip (as two halves), straight from the map (plain,
+    /// or column-phase-split for strides above 2): two plain loads when the strip is inside one row and the
     /// tap's columns, else one masked load per output row a half touches, padding lanes zero.
     ///
     /// # Safety
@@ -679,7 +679,7 @@ mod tests {
     }
 
     /// Whole convolutions, k x k ones included (their pixels gathered from the map, stride 2
-    /// through the column phases, groups): bf16 within 2% of the largest output.
+    /// from the plain map, groups): bf16 within 2% of the largest output.
     #[test]
     fn convolutions_in_bf16_follow_fp32() {
         if !available() {

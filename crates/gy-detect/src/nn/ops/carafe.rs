@@ -52,8 +52,8 @@ pub fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) ->
     out
 }
 
-/// The reassembly with the sums of all taps held in registers: per output row, 25 taps of
-/// multiply-adds into at most four vectors, one store. The portable version below adds each
+/// The reassembly with the sums of all taps held in registers: per output row and block of
+/// four channels, 25 taps of multiply-adds into at most two vectors a channel, one store. The portable version below adds each
 /// tap into the output row in memory, which on GY's 20- and 40-wide rows was mostly loop
 /// overhead and loads and stores of the row (~5 GFLOP/s).
 #[cfg(target_arch = "x86_64")]
@@ -89,7 +89,7 @@ mod avx512 {
         let (taps, r) = (k_up * k_up, k_up / 2);
         let (w2, pad) = (w * scale, scale * r);
         let lw = w2 + 2 * pad;
-        let len = (h + 2 * r) * lw;
+        let len = lines_len((h, w), scale, k_up);
         let (plane, out_plane) = (h * w, h * scale * w2);
         assert_eq!(lines.len(), C * len, "the lines buffers");
         assert_eq!(src.len(), C * plane, "C input planes");
