@@ -641,10 +641,10 @@ pub struct RunArgs {
     pub no_local_ba: bool,
     /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method), only
     /// those on the object, keeping the background behind it, with the motion check
-    /// (`box-depth`, the default: with the shipped GY model it beats `box` on four of the six
-    /// simulator sequences and catches the people the detector misses, see
-    /// docs/BENCHMARKS.md), or every feature
-    /// in boxes whose content moves, keeping still ones (`box-still`).
+    /// (`box-depth`, the default: with the shipped GY model it is at or ahead of `box` on five
+    /// of the six TUM-like simulator sequences, by up to 24%, and catches the people the
+    /// detector misses, see docs/BENCHMARKS.md), or every feature in boxes whose content
+    /// moves, keeping still ones (`box-still`).
     #[arg(long, value_enum, default_value = "box-depth")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
     /// The geometric motion check (also without a detector): a keypoint that lies clearly in
