@@ -120,6 +120,8 @@ pub fn associate(first: &[f64], second: &[f64], offset: f64, max_difference: f64
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
     use std::path::PathBuf;
 
     /// associate.py, transcribed literally (quadratic), as the oracle.
@@ -150,13 +152,8 @@ mod tests {
     #[test]
     fn matches_associate_py_on_jittered_streams() {
         // Two 30 Hz streams with jitter and drop-outs, several offsets and windows.
-        let mut state = 12345u64;
-        let mut rnd = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(12345);
+        let mut rnd = || rng.gen::<f64>();
         let mut first = Vec::new();
         let mut second = Vec::new();
         for k in 0..400 {

@@ -79,15 +79,9 @@ impl GrayImage {
 /// Seeded uniform byte noise, for the crate's tests.
 #[cfg(test)]
 pub(crate) fn noise_image(w: usize, h: usize, seed: u64) -> GrayImage {
-    let mut state = seed;
-    let data = (0..w * h)
-        .map(|_| {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 56) as u8
-        })
-        .collect();
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let data = (0..w * h).map(|_| rng.gen::<u8>()).collect();
     GrayImage::from_raw(w, h, data)
 }
 

@@ -75,14 +75,13 @@ impl FeatureGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn window_queries_equal_brute_force() {
-        let mut state = 1u64;
-        let mut rnd = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
-            (state >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut rnd = || rng.gen::<f32>();
         let pts: Vec<(f32, f32)> = (0..2000).map(|_| (rnd() * 640.0, rnd() * 480.0)).collect();
         let grid = FeatureGrid::new(&pts, 0.0, 640.0, 0.0, 480.0);
         for &(x, y, r) in &[

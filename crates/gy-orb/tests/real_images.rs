@@ -3,6 +3,8 @@
 
 use gy_orb::matcher::match_brute_force;
 use gy_orb::{FeatureMask, Features, GrayImage, OrbExtractor, OrbParams};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 fn tum_frame() -> Option<GrayImage> {
     let dir = gy_testdata::shared!("data/tum_fr3_frame")?;
@@ -13,13 +15,8 @@ fn tum_frame() -> Option<GrayImage> {
 /// Overlapping random rectangles (sharp corners at many scales) over smooth blobs:
 /// texture everywhere, deterministic.
 fn synthetic_texture(w: usize, h: usize, seed: u64) -> GrayImage {
-    let mut state = seed;
-    let mut rnd = || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (state >> 33) as f64 / (1u64 << 31) as f64
-    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut rnd = || rng.gen::<f64>();
     let mut data: Vec<f64> = (0..w * h)
         .map(|i| 100.0 + 40.0 * ((i % w) as f64 / 37.0).sin() * ((i / w) as f64 / 23.0).cos())
         .collect();

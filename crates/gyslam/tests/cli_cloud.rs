@@ -6,6 +6,8 @@ use std::path::Path;
 use std::process::Command;
 
 use gy_dense::{read_pcd, write_pcd, PointCloud};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 fn gyslam(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_gyslam"))
@@ -14,16 +16,11 @@ fn gyslam(args: &[&str]) -> std::process::Output {
         .expect("gyslam runs")
 }
 
-/// Three noisy planes of a room corner, a box, and uniform outliers; seeded LCG so the test
-/// needs no RNG crate and the cloud is the same on every machine.
+/// Three noisy planes of a room corner, a box, and uniform outliers; seeded, so the cloud is
+/// the same on every machine.
 fn room_cloud() -> PointCloud {
-    let mut state = 12345u64;
-    let mut next = || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((state >> 33) as f64 / (1u64 << 31) as f64) as f32
-    };
+    let mut rng = ChaCha8Rng::seed_from_u64(12345);
+    let mut next = || rng.gen::<f32>();
     let mut cloud = PointCloud::colored();
     for i in 0..60000 {
         let (u, v, n) = (next() * 4.0, next() * 3.0, (next() - 0.5) * 0.01);

@@ -1,5 +1,7 @@
 //! The `gyslam orb extract` and `gyslam bench orb` command-line contract.
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Output};
@@ -14,13 +16,8 @@ fn gyslam<I: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = I>) -> Outpu
 /// A colour test image with sharp-cornered rectangles everywhere.
 fn write_textured_png(path: &Path, w: u32, h: u32) {
     let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([120, 110, 100]));
-    let mut state = 42u64;
-    let mut rnd = |n: u32| {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((state >> 33) % n as u64) as u32
-    };
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let mut rnd = |n: u32| rng.gen_range(0..n);
     for _ in 0..900 {
         let (x, y, s) = (rnd(w), rnd(h), 3 + rnd(40));
         let c = image::Rgb([rnd(256) as u8, rnd(256) as u8, rnd(256) as u8]);

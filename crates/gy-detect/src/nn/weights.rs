@@ -2,6 +2,8 @@
 //! `model.N.bn.running_var`, ..., `model.N.anchors`), as a plain `state_dict` saved by
 //! `safetensors.torch.save_file` holds them. f32, f16 and bf16 tensors are read.
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use safetensors::{Dtype, SafeTensors};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -65,17 +67,13 @@ impl ParamSource for RandomParams {
         }
         let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
         let bound = 1.0 / (fan_in as f32).sqrt();
-        let mut state = name.bytes().fold(self.seed ^ 0xCBF2_9CE4_8422_2325, |h, b| {
+        // One stream per tensor, seeded by the seed and the tensor's name (FNV-1a): a tensor's
+        // values do not depend on the order the network asks for them.
+        let stream = name.bytes().fold(self.seed ^ 0xCBF2_9CE4_8422_2325, |h, b| {
             (h ^ b as u64).wrapping_mul(0x100_0000_01B3)
         });
-        Ok((0..n)
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * bound
-            })
-            .collect())
+        let mut rng = ChaCha8Rng::seed_from_u64(stream);
+        Ok((0..n).map(|_| rng.gen_range(-bound..bound)).collect())
     }
 }
 

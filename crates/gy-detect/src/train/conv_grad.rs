@@ -440,16 +440,13 @@ pub fn backward(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn the_engine_forward_equals_im2col_gemm() {
-        let mut state = 7u64;
-        let mut rnd = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut rnd = move || rng.gen::<f32>() - 0.5;
         for (c1, c2, k, s, p, g, h, w) in [
             (3, 16, 6, 2, 2, 1, 64, 48),
             (16, 32, 1, 1, 0, 1, 20, 18),

@@ -8,15 +8,14 @@ use super::params::{Group, ParamStore};
 use crate::arch::Architecture;
 use crate::config::ModelConfig;
 use crate::nn::Network;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
-struct Rng(u64);
-impl Rng {
+/// Seeded test values in [-1, 1).
+struct Noise(ChaCha8Rng);
+impl Noise {
     fn next(&mut self) -> f32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        self.0.gen_range(-1.0f32..1.0)
     }
     fn vec(&mut self, n: usize, scale: f32) -> Vec<f32> {
         (0..n).map(|_| self.next() * scale).collect()
@@ -57,7 +56,7 @@ fn check(name: &str, mut p: ParamStore, input: Batch, build: impl Fn(&mut Graph,
         (g, outs)
     };
     let (g, outs) = run(&p);
-    let mut rng = Rng(99);
+    let mut rng = Noise(ChaCha8Rng::seed_from_u64(99));
     let r: Vec<Vec<f32>> = outs.iter().map(|&o| rng.vec(g.value(o).data.len(), 1.0)).collect();
     let seeds = outs
         .iter()
@@ -107,7 +106,7 @@ fn check(name: &str, mut p: ParamStore, input: Batch, build: impl Fn(&mut Graph,
 
 fn conv_params(
     p: &mut ParamStore,
-    rng: &mut Rng,
+    rng: &mut Noise,
     name: &str,
     c2: usize,
     c1g: usize,
@@ -135,7 +134,7 @@ fn convolutions_dense_grouped_depthwise_strided() {
         (3, 2, 1, 6, 6, 6),
         (3, 1, 1, 2, 4, 6),
     ] {
-        let mut rng = Rng(7 + k as u64 * 31 + s as u64);
+        let mut rng = Noise(ChaCha8Rng::seed_from_u64(7 + k as u64 * 31 + s as u64));
         let mut p = ParamStore::default();
         let (w0, _) = conv_params(&mut p, &mut rng, "pre", c1, 2, 1, false);
         let (w, b) = conv_params(&mut p, &mut rng, "conv", c2, c1 / g, k, true);
@@ -153,7 +152,7 @@ fn convolutions_dense_grouped_depthwise_strided() {
 
 #[test]
 fn batch_norm_activations_and_elementwise() {
-    let mut rng = Rng(3);
+    let mut rng = Noise(ChaCha8Rng::seed_from_u64(3));
     let mut p = ParamStore::default();
     let (w0, b0) = conv_params(&mut p, &mut rng, "pre", 4, 3, 3, true);
     let gamma = p.add_param(
@@ -190,7 +189,7 @@ fn batch_norm_activations_and_elementwise() {
 #[test]
 fn carafe_reassembly() {
     for (s, k_up) in [(2, 5), (2, 3)] {
-        let mut rng = Rng(11);
+        let mut rng = Noise(ChaCha8Rng::seed_from_u64(11));
         let mut p = ParamStore::default();
         let (w0, b0) = conv_params(&mut p, &mut rng, "pre", 3, 2, 3, true);
         let (we, be) = conv_params(&mut p, &mut rng, "enc", s * s * k_up * k_up, 3, 3, true);
@@ -217,7 +216,7 @@ fn arch(name: &str) -> Architecture {
 fn train_model_in_eval_mode_equals_the_inference_network() {
     for name in ["gy", "yolov5s"] {
         let mut model = TrainModel::new(arch(name), 5);
-        let mut rng = Rng(21);
+        let mut rng = Noise(ChaCha8Rng::seed_from_u64(21));
         for b in model.params.buffers.iter_mut() {
             if b.name.ends_with("running_mean") {
                 b.value = rng.vec(b.value.len(), 0.2);
@@ -288,7 +287,7 @@ fn evolved_anchors_reach_the_inference_network_through_the_weights() {
 fn whole_network_gradient_is_the_directional_derivative() {
     for name in ["yolov5s", "gy"] {
         let mut model = TrainModel::new(arch(name), 9);
-        let mut rng = Rng(5);
+        let mut rng = Noise(ChaCha8Rng::seed_from_u64(5));
         let input = Batch {
             data: rng.vec(2 * 3 * 64 * 64, 0.5).iter().map(|v| v + 0.5).collect(),
             ..Batch::zeros(2, 3, 64, 64)
@@ -354,7 +353,7 @@ fn max_pool_backward_is_the_adjoint() {
     let (n, c, h, w) = (2, 3, 7, 6);
     let len = n * c * h * w;
     let mut order: Vec<usize> = (0..len).collect();
-    let mut rng = Rng(17);
+    let mut rng = Noise(ChaCha8Rng::seed_from_u64(17));
     for i in (1..len).rev() {
         let j = ((rng.next() + 1.0) * 0.5 * i as f32) as usize % (i + 1);
         order.swap(i, j);

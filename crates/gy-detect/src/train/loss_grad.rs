@@ -204,13 +204,12 @@ pub fn loss_and_grad(
 mod tests {
     use super::*;
     use crate::loss::{compute_loss, LevelOutput};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn random_outputs(seed: u64, bs: usize, na: usize, no: usize, sizes: &[(usize, usize)]) -> Vec<Batch> {
-        let mut s = seed;
-        let mut rnd = move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 40) as f32 / (1u64 << 24) as f32 * 4.0 - 2.0
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rnd = move || rng.gen_range(-2.0f32..2.0);
         sizes
             .iter()
             .map(|&(ny, nx)| {

@@ -2,6 +2,9 @@
 //! is built from, with unfolded BatchNorm, its parameters under yolov5's state-dict names, and
 //! a forward pass that records a [`Graph`] to back-propagate through.
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
 use super::graph::{Batch, Graph, Id};
 use super::params::{Group, ParamStore};
 use crate::arch::{Architecture, ModuleSpec};
@@ -22,20 +25,12 @@ pub struct TrainModel {
 /// PyTorch's default initialisation (kaiming-uniform with a = sqrt(5): uniform in
 /// +-1/sqrt(fan_in), for weights and biases alike) from a seeded generator.
 struct Init {
-    state: u64,
+    rng: ChaCha8Rng,
 }
 
 impl Init {
     fn uniform(&mut self, n: usize, bound: f32) -> Vec<f32> {
-        (0..n)
-            .map(|_| {
-                self.state = self
-                    .state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((self.state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * bound
-            })
-            .collect()
+        (0..n).map(|_| self.rng.gen_range(-bound..bound)).collect()
     }
 }
 
@@ -184,7 +179,7 @@ impl TrainModel {
             let mut b = Builder {
                 p: &mut params,
                 init: Init {
-                    state: seed ^ 0x9E37_79B9_7F4A_7C15,
+                    rng: ChaCha8Rng::seed_from_u64(seed),
                 },
             };
             for l in &arch.layers {

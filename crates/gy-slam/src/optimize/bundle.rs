@@ -270,19 +270,18 @@ impl<'a> BundleAdjuster<'a> {
 mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn rig() -> Rig {
         crate::rig::test_rig()
     }
 
-    struct Rng(u64);
-    impl Rng {
+    /// Seeded noise in [-0.5, 0.5).
+    struct Noise(ChaCha8Rng);
+    impl Noise {
         fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            self.0.gen::<f64>() - 0.5
         }
     }
 
@@ -291,7 +290,7 @@ mod tests {
     #[test]
     fn returns_to_the_true_poses_and_points_and_flags_outliers() {
         let rig = rig();
-        let mut rng = Rng(7);
+        let mut rng = Noise(ChaCha8Rng::seed_from_u64(7));
         let truth_cams: Vec<Se3> = (0..5)
             .map(|i| {
                 let twc = Se3::from_parts(

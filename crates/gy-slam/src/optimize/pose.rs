@@ -157,6 +157,8 @@ pub fn optimize_pose(initial: &Se3, observations: &[PoseObservation], rig: &Rig)
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn rig() -> Rig {
         crate::rig::test_rig()
@@ -169,13 +171,8 @@ mod tests {
             Translation3::new(0.1, -0.05, 0.2),
             UnitQuaternion::from_euler_angles(0.02, -0.03, 0.05),
         );
-        let mut state = 1u64;
-        let mut rnd = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut rnd = || rng.gen::<f64>();
         let mut observations = Vec::new();
         let mut wrong = Vec::new();
         for i in 0..200 {

@@ -209,6 +209,8 @@ pub(super) fn valid_columns(off: isize, s: usize, w: usize, wo: usize) -> (usize
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     pub fn naive(x: &Tensor, c: &Conv) -> Tensor {
         let (ho, wo) = c.out_size(x.h, x.w);
@@ -247,13 +249,8 @@ pub(super) mod tests {
     }
 
     pub fn random_conv(shape: (usize, usize, usize, usize, usize, usize), seed: u64) -> (Conv, impl FnMut() -> f32) {
-        let mut state = seed;
-        let mut rnd = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rnd = move || rng.gen::<f32>() - 0.5;
         let (c1, c2, k, s, p, g) = shape;
         let weight = (0..c2 * (c1 / g) * k * k).map(|_| rnd()).collect();
         let bias = (0..c2).map(|_| rnd()).collect();
