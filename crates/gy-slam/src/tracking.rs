@@ -69,6 +69,10 @@ pub struct TrackOutcome {
     pub new_keyframe: Option<KeyFrameId>,
     pub inliers: usize,
     pub state: TrackState,
+    /// Image positions (raw pixels) of the keypoints whose matches constrained this frame's
+    /// pose, after the motion check: for evaluations that know which pixels move (the
+    /// simulator's instance masks). Empty when the frame was not tracked or started a map.
+    pub inlier_pixels: Vec<(f32, f32)>,
 }
 
 pub struct Tracker {
@@ -170,8 +174,13 @@ impl Tracker {
         }
         let tracked = self.track_frame(map, &mut frame);
         let mut new_keyframe = None;
+        let mut inlier_pixels = Vec::new();
         if tracked {
             self.discard_moved(map, &mut frame);
+            inlier_pixels = (0..frame.len())
+                .filter(|&i| frame.points[i].is_some() && !frame.outlier[i])
+                .map(|i| (frame.keypoints[i].x, frame.keypoints[i].y))
+                .collect();
             if let Some(last) = &self.last_frame {
                 let (cur, prev) = (frame.pose.expect("tracked"), last.pose);
                 self.velocity = prev.map(|p| {
@@ -210,6 +219,7 @@ impl Tracker {
             new_keyframe,
             inliers: self.inliers,
             state: self.state,
+            inlier_pixels,
         };
         if tracked {
             self.last_frame = Some(frame);
@@ -229,6 +239,7 @@ impl Tracker {
                 new_keyframe: None,
                 inliers: 0,
                 state: self.state,
+                inlier_pixels: Vec::new(),
             };
         }
         *map = Map::new(self.maps);
@@ -259,6 +270,7 @@ impl Tracker {
             new_keyframe: Some(id),
             inliers: self.inliers,
             state: self.state,
+            inlier_pixels: Vec::new(),
         };
         self.last_frame = Some(frame);
         outcome

@@ -93,10 +93,20 @@ fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
         "table8_rpe_trans.csv",
         "table9_rpe_rot.csv",
         "table12_timing.csv",
+        "moving_inliers.csv",
         "plots/walk_half_box_ate.png",
     ] {
         assert!(report.join(f).is_file(), "{f}");
     }
+    // Simulator sequences: every run counts its inliers on moving objects (the last two
+    // columns of runs.csv).
+    for l in runs.lines().skip(1) {
+        let fields: Vec<&str> = l.split(',').collect();
+        let (inliers, on_moving) = (fields[fields.len() - 2], fields[fields.len() - 1]);
+        let (inliers, on_moving): (u64, u64) = (inliers.parse().unwrap(), on_moving.parse().unwrap());
+        assert!(inliers > 0 && on_moving <= inliers, "{l}");
+    }
+    assert!(md.contains("Tracking inliers on moving objects"), "{md}");
 }
 
 #[test]

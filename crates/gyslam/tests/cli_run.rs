@@ -288,6 +288,19 @@ fn boxes_from_labels_or_the_motion_check_keep_walking_people_out_of_tracking() {
     assert!(s["frames_with_boxes"].as_u64().unwrap() > 100, "{s}");
     let (a, b) = (ate(&seq, &plain), ate(&seq, &filtered));
     assert!(b < 0.01 && b < a, "ATE without boxes {a} m, with {b} m");
+    // The simulator's masks tell which inliers lie on the walkers: the exact boxes leave
+    // (next to) none, plain SLAM some.
+    let on_moving = |s: &serde_json::Value| {
+        let m = &s["inliers_on_moving"];
+        assert_eq!(m["frames"].as_u64(), s["tracked"].as_u64(), "{s}");
+        (m["on_moving"].as_u64().unwrap(), m["share"].as_f64().unwrap())
+    };
+    let ((plain_n, plain_share), (boxed_n, _)) = (on_moving(&stats(&plain)), on_moving(&s));
+    assert!(
+        plain_n > 0 && boxed_n * 10 <= plain_n,
+        "on walkers: {plain_n} without boxes, {boxed_n} with"
+    );
+    assert!(plain_share > 0.0 && plain_share < 1.0);
 
     // Without any detector, the geometric motion check finds the walkers' keypoints by depth
     // and tracking improves too; in a static scene (below) it finds next to nothing.

@@ -15,6 +15,7 @@ use gy_eval::{Alignment, ApeOptions, EvalResult, PoseRelation, RpeOptions};
 use gy_io::{StampOrder, Trajectory};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::moving_inliers::MovingInlierStats;
 use super::run::{median, run_sequence, MsPerFrame};
 use super::run_detections::DynamicFilter;
 use crate::cli::{BenchSlamArgs, RunArgs};
@@ -79,6 +80,8 @@ struct RunResult {
     frames: usize,
     maps: usize,
     ms: MsPerFrame,
+    /// Tracking inliers on moving objects (simulator sequences only).
+    moving: Option<MovingInlierStats>,
 }
 
 struct Cell {
@@ -166,6 +169,7 @@ pub fn run(args: BenchSlamArgs) -> Result<()> {
                     frames: stats.frames,
                     maps: stats.maps,
                     ms: stats.ms_per_frame.clone(),
+                    moving: stats.inliers_on_moving.clone(),
                 });
                 bar.inc(1);
             }
@@ -368,6 +372,31 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
     }
     write_table(&mut md, "Table 12: time per frame (ms, medians)", &header, &rows)?;
     write_csv(&args.out.join("table12_timing.csv"), &header, &rows)?;
+    // Beyond the paper: the filter's own measure, where the sequence knows what moves.
+    if cells.iter().any(|c| c.runs.iter().any(|r| r.moving.is_some())) {
+        let mut header = vec!["sequence".to_string()];
+        header.extend(modes.iter().map(|m| format!("{} %", m.name())));
+        let mut rows = Vec::new();
+        for &s in &sequences {
+            let mut row = vec![s.to_string()];
+            for &m in modes {
+                row.push(match cell(s, m) {
+                    Some(c) if c.runs.iter().all(|r| r.moving.is_some()) => {
+                        format!("{:.3}", med(c, |r| r.moving.as_ref().map_or(0.0, |v| v.share * 100.0)))
+                    }
+                    _ => "-".to_string(),
+                });
+            }
+            rows.push(row);
+        }
+        write_table(
+            &mut md,
+            "Tracking inliers on moving objects (% of all inlier matches, by the simulator's instance masks, medians)",
+            &header,
+            &rows,
+        )?;
+        write_csv(&args.out.join("moving_inliers.csv"), &header, &rows)?;
+    }
     // Every run.
     let header: Vec<String> = [
         "sequence",
@@ -387,6 +416,8 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
         "ms_orb",
         "ms_track",
         "ms_total",
+        "inliers",
+        "inliers_on_moving",
     ]
     .map(String::from)
     .to_vec();
@@ -412,6 +443,8 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
                     format!("{:.3}", r.ms.orb),
                     format!("{:.3}", r.ms.track),
                     format!("{:.3}", r.ms.total),
+                    r.moving.as_ref().map_or(String::new(), |v| v.inliers.to_string()),
+                    r.moving.as_ref().map_or(String::new(), |v| v.on_moving.to_string()),
                 ]
             })
         })

@@ -9,6 +9,7 @@ pub mod detect_run;
 pub mod eval;
 pub mod eval_cloud;
 pub mod eval_map;
+pub mod moving_inliers;
 pub mod orb;
 pub mod run;
 pub mod run_dense;

@@ -16,6 +16,7 @@ use gy_slam::{
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
+use super::moving_inliers::{self, MovingInlierStats};
 use super::run_dense;
 use super::run_detections::{box_mask, object_mask, BoxSource, DynamicFilter};
 use super::run_still::{moving_boxes, StillBoxes};
@@ -256,6 +257,9 @@ pub struct Stats {
     /// `box-still`: boxes checked against an earlier frame, and those found still (unmasked).
     boxes_checked: usize,
     boxes_still: usize,
+    /// Simulator sequences: tracking inliers on moving objects, by the instance masks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inliers_on_moving: Option<MovingInlierStats>,
     /// The dense mapping thread (absent with --no-dense).
     dense: Option<gy_dense::DenseStats>,
 }
@@ -335,6 +339,10 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     let mut still = StillBoxes::new(tracker.rig.camera);
     let still_boxes = Arc::clone(&still.latest);
     let check_still = args.dynamic_filter == DynamicFilter::BoxStill && !source.is_none();
+    // Simulator sequences know which pixels move: keep each tracked frame's inlier pixels to
+    // count those on moving objects after the run.
+    let know_moving = sequence.root.join("instances.txt").is_file();
+    let mut inlier_pixels: Vec<(usize, Vec<(f32, f32)>)> = Vec::new();
     let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
         load_ms.push(p.load_ms);
         detect_ms.push(p.detect_ms);
@@ -391,6 +399,9 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                     });
                 }
                 poses.push(p.timestamp, &outcome, &tracker.map());
+                if know_moving && outcome.pose.is_some() {
+                    inlier_pixels.push((p.index, outcome.inlier_pixels));
+                }
                 if outcome.pose.is_some() {
                     tracked += 1;
                 } else {
@@ -460,6 +471,13 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         }
         None => None,
     };
+    let inliers_on_moving = match moving_inliers::count(&sequence, &inlier_pixels) {
+        Ok(stats) => stats,
+        Err(e) => {
+            eprintln!("warning: inliers on moving objects not counted: {e}");
+            None
+        }
+    };
     let map = tracker.map();
     let stats = Stats {
         frames: count,
@@ -502,6 +520,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         }),
         boxes_checked,
         boxes_still,
+        inliers_on_moving,
         dense: dense_stats,
     };
     let path = args.out.join("stats.json");
