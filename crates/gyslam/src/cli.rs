@@ -354,7 +354,7 @@ pub struct BenchSlamArgs {
     #[arg(long, default_value = "none,box,box-depth")]
     pub modes: String,
     /// Report folder: report.md, table7_ate.csv, table8_rpe_trans.csv, table9_rpe_rot.csv,
-    /// table12_timing.csv, runs.csv, plots/, runs/.
+    /// table12_timing.csv, moving_inliers.csv (simulator suites), runs.csv, plots/, runs/.
     #[arg(long, value_name = "REPORT_DIR")]
     pub out: PathBuf,
     /// Where the box modes get their boxes (as `gyslam run --detector`).
