@@ -95,6 +95,12 @@ impl Frame {
         self.keypoints.is_empty()
     }
 
+    /// Whether keypoint `i` has a match the pose optimisation kept (a map point, not an
+    /// outlier).
+    pub fn has_kept_match(&self, i: usize) -> bool {
+        self.points[i].is_some() && !self.outlier[i]
+    }
+
     /// The world point of keypoint `i` from its depth, given the pose; `None` without depth.
     pub fn unproject(&self, i: usize, pose: &Se3, rig: &Rig) -> Option<Vec3> {
         let z = self.depth[i];

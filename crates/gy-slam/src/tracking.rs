@@ -178,7 +178,7 @@ impl Tracker {
         if tracked {
             self.discard_moved(map, &mut frame);
             inlier_pixels = (0..frame.len())
-                .filter(|&i| frame.points[i].is_some() && !frame.outlier[i])
+                .filter(|&i| frame.has_kept_match(i))
                 .map(|i| (frame.keypoints[i].x, frame.keypoints[i].y))
                 .collect();
             if let Some(last) = &self.last_frame {
@@ -519,7 +519,7 @@ impl Tracker {
         let (mut tracked_close, mut untracked_close) = (0, 0);
         for i in 0..frame.len() {
             if frame.is_close(i, &self.rig) {
-                if frame.points[i].is_some() && !frame.outlier[i] {
+                if frame.has_kept_match(i) {
                     tracked_close += 1;
                 } else {
                     untracked_close += 1;
@@ -560,7 +560,7 @@ impl Tracker {
             if frame.moved[i] {
                 continue;
             }
-            let has_point = frame.points[i].is_some() && !frame.outlier[i];
+            let has_point = frame.has_kept_match(i);
             if !has_point {
                 if let Some(x) = frame.unproject(i, &pose, &self.rig) {
                     let p = map.add_point(x, id, i, &self.rig);
