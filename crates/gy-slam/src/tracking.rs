@@ -35,6 +35,9 @@ pub struct TrackingParams {
     /// The geometric motion check of keypoints ([`crate::motion_check`]; beyond ORB-SLAM),
     /// used by [`Tracker::track_checked`]; `None`: off.
     pub motion_check: Option<MotionCheckParams>,
+    /// Fill [`TrackOutcome::inlier_pixels`] (for evaluations against instance masks; off, a
+    /// frame's outcome carries no copy of its inliers).
+    pub report_inlier_pixels: bool,
 }
 
 impl TrackingParams {
@@ -46,6 +49,7 @@ impl TrackingParams {
             local_window: 3.0,
             lost_frames_before_new_map: fps.round().max(1.0) as u64,
             motion_check: None,
+            report_inlier_pixels: false,
         }
     }
 }
@@ -71,7 +75,8 @@ pub struct TrackOutcome {
     pub state: TrackState,
     /// Image positions (raw pixels) of the keypoints whose matches constrained this frame's
     /// pose, after the motion check: for evaluations that know which pixels move (the
-    /// simulator's instance masks). Empty when the frame was not tracked or started a map.
+    /// simulator's instance masks), with [`TrackingParams::report_inlier_pixels`]. Empty
+    /// otherwise, and when the frame was not tracked or started a map.
     pub inlier_pixels: Vec<(f32, f32)>,
 }
 
@@ -177,10 +182,12 @@ impl Tracker {
         let mut inlier_pixels = Vec::new();
         if tracked {
             self.discard_moved(map, &mut frame);
-            inlier_pixels = (0..frame.len())
-                .filter(|&i| frame.has_kept_match(i))
-                .map(|i| (frame.keypoints[i].x, frame.keypoints[i].y))
-                .collect();
+            if self.params.report_inlier_pixels {
+                inlier_pixels = (0..frame.len())
+                    .filter(|&i| frame.has_kept_match(i))
+                    .map(|i| (frame.keypoints[i].x, frame.keypoints[i].y))
+                    .collect();
+            }
             if let Some(last) = &self.last_frame {
                 let (cur, prev) = (frame.pose.expect("tracked"), last.pose);
                 self.velocity = prev.map(|p| {

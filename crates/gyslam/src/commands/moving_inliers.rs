@@ -65,7 +65,7 @@ pub fn moving_instances(path: &Path) -> Result<Option<HashSet<u16>>, String> {
 
 /// Count `inliers` (per frame index: the tracked keypoints' pixels) on the moving instances of
 /// `sequence`'s masks. `None` without `instances.txt`; frames whose mask is missing or
-/// unreadable are left out (and counted in the warning the caller prints from the result).
+/// unreadable are left out (`frames` counts those read).
 pub fn count(
     sequence: &TumSequence,
     inliers: &[(usize, Vec<(f32, f32)>)],

@@ -320,6 +320,10 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     // motion check is what keeps only the static ones among them, so it comes with the mode.
     let motion_check = args.motion_check || (args.dynamic_filter == DynamicFilter::BoxDepth && !source.is_none());
     params.motion_check = motion_check.then(MotionCheckParams::default);
+    // Simulator sequences know which pixels move: each tracked frame's inlier pixels are kept
+    // to count those on moving objects after the run.
+    let know_moving = sequence.root.join("instances.txt").is_file();
+    params.report_inlier_pixels = know_moving;
     let mut tracker = Tracker::new(rig, params, options, !args.sequential);
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
@@ -339,9 +343,6 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     let mut still = StillBoxes::new(tracker.rig.camera);
     let still_boxes = Arc::clone(&still.latest);
     let check_still = args.dynamic_filter == DynamicFilter::BoxStill && !source.is_none();
-    // Simulator sequences know which pixels move: keep each tracked frame's inlier pixels to
-    // count those on moving objects after the run.
-    let know_moving = sequence.root.join("instances.txt").is_file();
     let mut inlier_pixels: Vec<(usize, Vec<(f32, f32)>)> = Vec::new();
     let mut consume = |p: Prepared, since: Instant, tracker: &mut Tracker, poses: &mut FramePoses| {
         load_ms.push(p.load_ms);
