@@ -130,3 +130,16 @@ impl Frame {
         self.depth[i] > 0.0 && (self.depth[i] as f64) < rig.th_depth
     }
 }
+
+/// A level-0 keypoint at pixel `(x, y)`, for tests that build frames by hand.
+#[cfg(test)]
+pub(crate) fn test_keypoint(x: f32, y: f32) -> KeyPoint {
+    KeyPoint {
+        x,
+        y,
+        level: 0,
+        angle: 0.0,
+        response: 1.0,
+        size: 31.0,
+    }
+}

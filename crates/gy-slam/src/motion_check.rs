@@ -184,9 +184,10 @@ fn readings(depth: &PastDepth, u: f64, v: f64, r: usize) -> impl Iterator<Item =
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frame::test_keypoint;
     use crate::rig::Rig;
     use gy_geom::Distortion;
-    use gy_orb::{Features, KeyPoint};
+    use gy_orb::Features;
     use nalgebra::{Translation3, UnitQuaternion};
 
     const W: usize = 80;
@@ -227,17 +228,7 @@ mod tests {
     /// A frame with one keypoint per listed pixel, depth read from `d`.
     fn frame(pixels: &[(f32, f32)], d: &[f32]) -> Frame {
         let rig = Rig::new(camera(), 40.0, 40.0, 1.2, 8);
-        let keypoints = pixels
-            .iter()
-            .map(|&(x, y)| KeyPoint {
-                x,
-                y,
-                level: 0,
-                angle: 0.0,
-                response: 1.0,
-                size: 31.0,
-            })
-            .collect::<Vec<_>>();
+        let keypoints = pixels.iter().map(|&(x, y)| test_keypoint(x, y)).collect::<Vec<_>>();
         let descriptors = vec![[0u8; 32]; keypoints.len()];
         let view = DepthView {
             width: W,

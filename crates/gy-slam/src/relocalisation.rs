@@ -141,29 +141,18 @@ pub fn relocalise(frame: &mut Frame, map: &Map, rig: &Rig) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::frame::DepthView;
+    use crate::frame::{test_keypoint, DepthView};
     use crate::map::KeyFrame;
-    use gy_orb::{Features, KeyPoint};
+    use gy_orb::Features;
     use nalgebra::{Translation3, UnitQuaternion};
     use rand::{Rng, SeedableRng};
-
-    fn keypoint(x: f32, y: f32) -> KeyPoint {
-        KeyPoint {
-            x,
-            y,
-            level: 0,
-            angle: 0.0,
-            response: 1.0,
-            size: 31.0,
-        }
-    }
 
     /// A frame of keypoints at `pixels` with `descriptors`, without depth (relocalisation
     /// works from the 2D positions alone).
     fn frame(id: u64, pixels: &[(f32, f32)], descriptors: Vec<Descriptor>, rig: &Rig) -> Frame {
         let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
         let metres = vec![0.0f32; w * h];
-        let keypoints = pixels.iter().map(|&(x, y)| keypoint(x, y)).collect();
+        let keypoints = pixels.iter().map(|&(x, y)| test_keypoint(x, y)).collect();
         let view = DepthView {
             width: w,
             height: h,
