@@ -222,7 +222,9 @@ mod tests {
         );
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut rnd = || rng.gen::<f64>() - 0.5;
-        for n in [5usize, 6, 50] {
+        // 200 draws of each size: relocalisation's RANSAC relies on every 5-point sample of
+        // inliers giving the pose (4-point ones often do not, see `epnp`).
+        for n in [5usize, 6, 50].into_iter().flat_map(|n| std::iter::repeat_n(n, 200)) {
             let world: Vec<Vec3> = (0..n)
                 .map(|_| {
                     let pc = Vec3::new(rnd() * 2.0, rnd() * 2.0, 2.0 + rnd() * 2.0);
