@@ -60,8 +60,8 @@ fn horizontal(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [u8]) {
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2 is present; every gathered index and its right neighbour are inside
-        // `blended` and all loads/stores stay below `n` (asserted above).
+        // SAFETY: AVX2 is present; the function loads only 16-element windows it has checked
+        // to lie inside `blended` and stores below `n` (asserted above).
         done = unsafe { horizontal_avx2(blended, x0s, wxs, dst) };
     }
     let round = 1u32 << (2 * W_BITS - 1);
@@ -72,8 +72,14 @@ fn horizontal(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [u8]) {
     }
 }
 
-/// The horizontal taps with AVX2 gathers, 8 pixels at a time: the scalar loop spends most of the
-/// pyramid's time on these two dependent loads per pixel.
+/// The horizontal taps with AVX2, 8 pixels at a time: the scalar loop spends most of the
+/// pyramid's time on these two dependent loads per pixel. A block's taps lie within 16
+/// consecutive elements when it shrinks (pyramid levels: 8 outputs span ~10 inputs), so two
+/// plain loads and in-register permutes fetch them. Not gathers: on CPUs with the Gather Data
+/// Sampling microcode fix (Skylake to Ice Lake) a gather costs ~30 cycles, and with them this
+/// function took a quarter of ORB extraction there (gyslam 1.4x slower than OpenCV's ORB,
+/// docs/BENCHMARKS.md). Blocks whose taps spread wider (up-scaling) or run past the row's
+/// end are left to the scalar loop.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn horizontal_avx2(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [u8]) -> usize {
@@ -81,13 +87,31 @@ unsafe fn horizontal_avx2(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [
     let n = dst.len() / 8 * 8;
     let one = _mm256_set1_epi32(W_ONE);
     let round = _mm256_set1_epi32(1 << (2 * W_BITS - 1));
-    let base = blended.as_ptr() as *const i32;
+    let seven = _mm256_set1_epi32(7);
+    let step = _mm256_set1_epi32(1);
+    let ptr = blended.as_ptr() as *const i32;
+    // The element `rel` (0..16) of the 16 loaded from `lo`, `hi`: vpermd reads the index's low
+    // three bits, so `rel` and `rel - 8` pick the same lane of the two halves.
+    let pick = |lo: __m256i, hi: __m256i, rel: __m256i| {
+        let from_lo = _mm256_permutevar8x32_epi32(lo, rel);
+        let from_hi = _mm256_permutevar8x32_epi32(hi, rel);
+        _mm256_blendv_epi8(from_lo, from_hi, _mm256_cmpgt_epi32(rel, seven))
+    };
     let mut i = 0;
     while i < n {
+        let base = x0s[i] as usize;
+        // The right tap of the last lane is `x0s[i + 7] + 1`: it must be among the 16 loaded,
+        // and the 16 must lie inside `blended`.
+        if x0s[i + 7] as usize + 1 - base >= 16 || base + 16 > blended.len() {
+            break;
+        }
+        let lo = _mm256_loadu_si256(ptr.add(base) as *const __m256i);
+        let hi = _mm256_loadu_si256(ptr.add(base + 8) as *const __m256i);
         let idx = _mm256_loadu_si256(x0s.as_ptr().add(i) as *const __m256i);
+        let rel = _mm256_sub_epi32(idx, _mm256_set1_epi32(base as i32));
         let w = _mm256_loadu_si256(wxs.as_ptr().add(i) as *const __m256i);
-        let a = _mm256_i32gather_epi32::<4>(base, idx);
-        let b = _mm256_i32gather_epi32::<4>(base.add(1), idx);
+        let a = pick(lo, hi, rel);
+        let b = pick(lo, hi, _mm256_add_epi32(rel, step));
         let v = _mm256_add_epi32(
             _mm256_add_epi32(
                 _mm256_mullo_epi32(a, _mm256_sub_epi32(one, w)),
@@ -105,7 +129,7 @@ unsafe fn horizontal_avx2(blended: &[u32], x0s: &[u32], wxs: &[u32], dst: &mut [
         std::ptr::write_unaligned(dst.as_mut_ptr().add(i + 4) as *mut u32, hi);
         i += 8;
     }
-    n
+    i
 }
 
 /// Sizes of the pyramid levels for an image of `w x h`: `round(w / scale^k)`.
