@@ -111,8 +111,30 @@ impl Tap {
 }
 
 impl Pixels<'_> {
+    /// The taps of every im2col row (`k` of them), for [`Pixels::fill`]; none for `Rows`.
+    /// Made once per product: a tap costs several integer divisions, and rebuilding each row's
+    /// for every 64-column panel took 10% of a GY pass on a CPU with slow division (Skylake).
+    pub(super) fn taps(&self, k: usize) -> Vec<Tap> {
+        match *self {
+            Pixels::Rows { .. } => Vec::new(),
+            Pixels::Patches {
+                x,
+                c0,
+                k: kk,
+                s,
+                p,
+                wo,
+                split,
+                ..
+            } => {
+                assert!(split || s == 1, "the fp32 gather reads column-phase-split rows");
+                (0..k).map(|r| Tap::new(x, c0, (kk, s, p), wo, r, true)).collect()
+            }
+        }
+    }
+
     /// Write rows `[k0, k0 + kc)`, columns `[n0, n0 + cols)` of `B` to `dst` (row stride `ld`;
-    /// columns `cols..ld` of each row are zeroed when `ld > cols`).
+    /// columns `cols..ld` of each row are zeroed when `ld > cols`). `taps`: [`Pixels::taps`].
     ///
     /// # Safety
     /// For `Rows`, the rows and columns read must be valid memory.
@@ -122,6 +144,7 @@ impl Pixels<'_> {
     #[inline(always)]
     pub(super) unsafe fn fill(
         &self,
+        taps: &[Tap],
         (k0, kc): (usize, usize),
         (n0, cols): (usize, usize),
         dst: &mut [f32],
@@ -138,26 +161,23 @@ impl Pixels<'_> {
                     row[cols..].fill(0.0);
                 }
             }
-            Pixels::Patches {
-                x,
-                c0,
-                first,
-                k,
-                s,
-                p,
-                wo,
-                split,
-            } => {
-                assert!(split || s == 1, "the fp32 gather reads column-phase-split rows");
+            Pixels::Patches { x, first, s, wo, .. } => {
+                // The block's columns, one run per output row it touches: (column in the
+                // block, output row, first output column, length). The same for every row of B.
+                let mut runs = Vec::with_capacity(cols / wo.max(1) + 2);
+                let (mut oy, mut ox) = ((first + n0) / wo, (first + n0) % wo);
+                let mut j = 0;
+                while j < cols {
+                    let run = (wo - ox).min(cols - j);
+                    runs.push((j, oy, ox, run));
+                    j += run;
+                    (oy, ox) = (oy + 1, 0);
+                }
                 for kk in 0..kc {
-                    let tap = Tap::new(x, c0, (k, s, p), wo, k0 + kk, true);
+                    let tap = &taps[k0 + kk];
                     let row = &mut dst[kk * ld..kk * ld + ld.max(cols)];
                     row.fill(0.0);
-                    // The block's columns, one run per output row it touches.
-                    let mut j = 0;
-                    while j < cols {
-                        let (oy, ox) = ((first + n0 + j) / wo, (first + n0 + j) % wo);
-                        let run = (wo - ox).min(cols - j);
+                    for &(j, oy, ox, run) in &runs {
                         let iy = (oy * s) as isize + tap.dy;
                         let (a, b) = (ox.max(tap.lo), (ox + run).min(tap.hi));
                         if iy >= 0 && (iy as usize) < x.h && a < b {
@@ -165,7 +185,6 @@ impl Pixels<'_> {
                             let out = &mut row[j + a - ox..j + b - ox];
                             copy(out, &x.data[start..start + (b - a)]);
                         }
-                        j += run;
                     }
                 }
             }
@@ -247,8 +266,9 @@ impl PackedWeights {
             Pixels::Rows { ptr, ld } => (ptr, ld),
             patches => {
                 let mut all = vec![0.0f32; self.k * n];
+                let taps = patches.taps(self.k);
                 // SAFETY: patches read only the tensor they borrow.
-                unsafe { patches.fill((0, self.k), (0, n), &mut all, n, |d, s| d.copy_from_slice(s)) };
+                unsafe { patches.fill(&taps, (0, self.k), (0, n), &mut all, n, |d, s| d.copy_from_slice(s)) };
                 materialised = all;
                 (materialised.as_ptr(), n)
             }
@@ -304,6 +324,7 @@ pub(super) mod avx512 {
         let mut panel = Panel([0.0; KC * NR]);
         let (m, k) = (a.m, a.k);
         let blocks = m.div_ceil(MR);
+        let taps = b.taps(k);
         for n0 in (0..n).step_by(NR) {
             let cols = NR.min(n - n0);
             let masks: [__mmask16; 4] = std::array::from_fn(|v| {
@@ -315,7 +336,7 @@ pub(super) mod avx512 {
                 let last = k0 + kc == k;
                 // SAFETY: rows [k0, k0 + kc) and columns [n0, n0 + cols) of B are the caller's.
                 // SAFETY (copy_run): this function runs with AVX-512F.
-                unsafe { b.fill((k0, kc), (n0, cols), &mut panel.0, NR, |d, s| copy_run(d, s)) };
+                unsafe { b.fill(&taps, (k0, kc), (n0, cols), &mut panel.0, NR, |d, s| copy_run(d, s)) };
                 for block in 0..blocks {
                     let rows = MR.min(m - block * MR);
                     // SAFETY: block `block` of the packed weights from row k0 has kc x MR values; the
