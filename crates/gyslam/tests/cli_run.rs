@@ -249,6 +249,21 @@ fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
     assert_eq!(s["frames"], 20);
 }
 
+/// Give the detector of `seq`'s settings a minute per frame instead of 250 ms. The tests that
+/// check the threaded network path count its failures: on a slow CPU without AMX (fp32
+/// detection ~90 ms) with other tests beside it on 2 cores, 250 ms is sometimes exceeded, which
+/// is the timeout working, not the thread failing (the timeout has its own test).
+fn patient_detector(seq: &Path) {
+    let settings = seq.join("settings.yaml");
+    let text = std::fs::read_to_string(&settings).unwrap();
+    assert!(text.contains("Detector.TimeoutMs: 250.0"), "{text}");
+    std::fs::write(
+        &settings,
+        text.replace("Detector.TimeoutMs: 250.0", "Detector.TimeoutMs: 60000.0"),
+    )
+    .unwrap();
+}
+
 fn simulate_walking(dir: &Path, frames: usize) {
     let r = gyslam(&[
         "sim",
@@ -355,6 +370,7 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
     let tmp = tempfile::tempdir().unwrap();
     let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
     simulate_walking(&seq, 12);
+    patient_detector(&seq);
     let spec = format!("gy:{}", weights.display());
     for sequential in [false, true] {
         let mut args = vec![
@@ -401,6 +417,8 @@ fn plain_gy_runs_the_shipped_model() {
     let tmp = tempfile::tempdir().unwrap();
     let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
     simulate_walking(&seq, 10);
+    let original = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+    patient_detector(&seq);
     let r = run_in(&seq, &out, &["--detector", "gy", "--no-dense"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let s = stats(&out);
@@ -413,12 +431,10 @@ fn plain_gy_runs_the_shipped_model() {
     // The simulated walkers are found: most frames have dynamic boxes.
     assert!(s["frames_with_boxes"].as_u64().unwrap() >= 7, "{s}");
     // A detection slower than Detector.TimeoutMs costs its frame the boxes, not the tracking.
-    let settings = seq.join("settings.yaml");
-    let text = std::fs::read_to_string(&settings).unwrap();
     let slow = tmp.path().join("timeout.yaml");
     std::fs::write(
         &slow,
-        text.replace("Detector.TimeoutMs: 250.0", "Detector.TimeoutMs: 0.01"),
+        original.replace("Detector.TimeoutMs: 250.0", "Detector.TimeoutMs: 0.01"),
     )
     .unwrap();
     let r = run_in(
