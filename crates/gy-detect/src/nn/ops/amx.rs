@@ -165,22 +165,10 @@ mod tiles {
         let (m, k, k_tiles) = (a.m, a.k, a.k_tiles);
         let m_tiles = m.div_ceil(TM);
         // A k x k convolution's im2col rows: where each reads, worked out once.
-        let taps: Vec<Tap> = match b {
-            Pixels::Rows { .. } => Vec::new(),
-            Pixels::Patches {
-                x,
-                c0,
-                k: kk,
-                s,
-                p,
-                wo,
-                split,
-                ..
-            } => {
-                assert!(split || s <= 2, "the bf16 gather reads strides above 2 from split rows");
-                (0..k).map(|r| Tap::new(x, c0, (kk, s, p), wo, r, split)).collect()
-            }
-        };
+        if let Pixels::Patches { s, split, .. } = b {
+            assert!(split || s <= 2, "the bf16 gather reads strides above 2 from split rows");
+        }
+        let taps = b.taps(k);
         // The strip as bf16 pairs: per K tile, two 16-row x 16-pair tiles (the strip's halves).
         // Strips are packed a panel at a time and every pair of weight tiles' rows is run over
         // the whole panel: deep layers have megabytes of weights and few pixels (GY's P5 has

@@ -111,9 +111,10 @@ impl Tap {
 }
 
 impl Pixels<'_> {
-    /// The taps of every im2col row (`k` of them), for [`Pixels::fill`]; none for `Rows`.
-    /// Made once per product: a tap costs several integer divisions, and rebuilding each row's
-    /// for every 64-column panel took 10% of a GY pass on a CPU with slow division (Skylake).
+    /// The taps of every im2col row (`k` of them), for [`Pixels::fill`] and the bf16 gather;
+    /// none for `Rows`. Made once per product: a tap costs several integer divisions, and
+    /// rebuilding each row's for every 64-column panel showed as 10% of a GY pass in a profile
+    /// on a CPU with slow division (Skylake).
     pub(super) fn taps(&self, k: usize) -> Vec<Tap> {
         match *self {
             Pixels::Rows { .. } => Vec::new(),
@@ -126,10 +127,7 @@ impl Pixels<'_> {
                 wo,
                 split,
                 ..
-            } => {
-                assert!(split || s == 1, "the fp32 gather reads column-phase-split rows");
-                (0..k).map(|r| Tap::new(x, c0, (kk, s, p), wo, r, true)).collect()
-            }
+            } => (0..k).map(|r| Tap::new(x, c0, (kk, s, p), wo, r, split)).collect(),
         }
     }
 
@@ -161,7 +159,11 @@ impl Pixels<'_> {
                     row[cols..].fill(0.0);
                 }
             }
-            Pixels::Patches { x, first, s, wo, .. } => {
+            Pixels::Patches {
+                x, first, s, wo, split, ..
+            } => {
+                // Stride 1 reads the same with or without the split (its identity).
+                assert!(split || s == 1, "the fp32 gather reads column-phase-split rows");
                 // The block's columns, one run per output row it touches: (column in the
                 // block, output row, first output column, length). The same for every row of B.
                 let mut runs = Vec::with_capacity(cols / wo.max(1) + 2);
