@@ -297,6 +297,7 @@ fn boxes_from_labels_or_the_motion_check_keep_walking_people_out_of_tracking() {
     }
     let s = stats(&filtered);
     assert_eq!(s["detector"], "labels");
+    assert!(s.get("detector_precision").is_none(), "no network, no precision: {s}");
     assert_eq!(s["dynamic_filter"], "box");
     assert!(s.get("motion_check").is_none(), "box runs without the check: {s}");
     assert_eq!(s["detection_failures"], 0);
@@ -390,6 +391,14 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let s = stats(&out);
         assert_eq!(s["detector"], spec.as_str());
+        // `Detector.Precision: auto` (the default): bf16 where the CPU has AMX, fp32 elsewhere,
+        // and the run says which.
+        let expected = if gy_detect::nn::ops::amx::available() {
+            "bf16"
+        } else {
+            "fp32"
+        };
+        assert_eq!(s["detector_precision"], expected, "{s}");
         assert_eq!(s["detection_failures"], 0);
         assert!(
             s["ms_per_frame"]["detect"].as_f64().unwrap() > 1.0,

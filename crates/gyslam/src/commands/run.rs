@@ -245,6 +245,9 @@ pub struct Stats {
     wall_s: f64,
     sequential: bool,
     detector: String,
+    /// The network's precision as it ran (`bf16` on AMX, else `fp32`); absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    detector_precision: Option<&'static str>,
     /// `box`: features inside dynamic boxes are never extracted; `box-depth`: only those on the
     /// object are dropped; `none` without a detector.
     dynamic_filter: &'static str,
@@ -508,6 +511,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         wall_s: wall.elapsed().as_secs_f64(),
         sequential: args.sequential,
         detector: args.detector.clone(),
+        detector_precision: source.precision(),
         dynamic_filter: if source.is_none() {
             "none"
         } else {

@@ -35,6 +35,8 @@ pub enum BoxSource {
         /// One thread: the detector has its own core beside extraction and tracking (on two
         /// cores, splitting its layers over a busy pool made it slower, docs/BENCHMARKS.md).
         pool: rayon::ThreadPool,
+        /// What the products run in: `bf16` (AMX tiles) or `fp32`, as resolved on this CPU.
+        precision: &'static str,
     },
 }
 
@@ -75,6 +77,15 @@ fn detect_in_pool(
 }
 
 impl BoxSource {
+    /// The network's precision on this CPU (`bf16` or `fp32`); `None` without a network.
+    /// Recorded in stats.json: timings and boxes differ between the two.
+    pub fn precision(&self) -> Option<&'static str> {
+        match self {
+            BoxSource::Model { precision, .. } => Some(precision),
+            _ => None,
+        }
+    }
+
     /// From `--detector`: `none`, `labels`, `gy` (the shipped models/gy-sim.safetensors at its
     /// training size) or `MODEL:WEIGHTS.safetensors` (`gy:...`; nc 3: person, robot, package).
     pub fn parse(
@@ -118,21 +129,22 @@ impl BoxSource {
         timeout: Option<Duration>,
         spec: &str,
     ) -> Result<BoxSource, String> {
-        match select.precision {
-            gy_io::DetectorPrecision::Fp32 => {}
-            gy_io::DetectorPrecision::Auto => {
-                net.use_bf16();
-            }
+        let bf16 = match select.precision {
+            gy_io::DetectorPrecision::Fp32 => false,
+            gy_io::DetectorPrecision::Auto => net.use_bf16(),
             gy_io::DetectorPrecision::Bf16 => {
-                if !net.use_bf16() {
+                let on = net.use_bf16();
+                if !on {
                     eprintln!(
                         "warning: Detector.Precision bf16 needs AMX, which this CPU (or kernel) lacks; running fp32"
                     );
                 }
+                on
             }
-        }
+        };
         Ok(BoxSource::Model {
             timeout,
+            precision: if bf16 { "bf16" } else { "fp32" },
             detector: Arc::new(YoloDetector {
                 net,
                 options: DetectOptions {
@@ -174,6 +186,7 @@ impl BoxSource {
                 select,
                 pool,
                 timeout,
+                ..
             } => Ok(detect_in_pool(detector, pool, rgb, *timeout)?
                 .into_iter()
                 .filter(|d| select.dynamic_classes.contains(&d.class) && d.score as f64 >= select.conf_threshold)
