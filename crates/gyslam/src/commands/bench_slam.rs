@@ -477,7 +477,9 @@ fn write_csv(path: &Path, header: &[String], rows: &[Vec<String>]) -> Result<()>
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// "N cores, CPU model" from /proc/cpuinfo where there is one.
+/// "N cores, CPU model, AMX or not" (CPU model from /proc/cpuinfo where there is one). AMX
+/// decides the detector's precision and so its speed (docs/BENCHMARKS.md), and VMs often hide
+/// the model behind a generic name.
 fn machine() -> String {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let model = std::fs::read_to_string("/proc/cpuinfo")
@@ -489,7 +491,12 @@ fn machine() -> String {
                 .map(|m| m.trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into());
-    format!("{cores} cores, {model}")
+    let amx = if gy_detect::nn::ops::amx::available() {
+        "AMX"
+    } else {
+        "no AMX"
+    };
+    format!("{cores} cores, {model}, {amx}")
 }
 
 #[cfg(test)]
