@@ -249,6 +249,12 @@ fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
     assert_eq!(s["frames"], 20);
 }
 
+/// A settings file's text with the simulator's `Detector.TimeoutMs: 250.0` replaced by `ms`.
+fn with_detector_timeout(text: &str, ms: &str) -> String {
+    assert!(text.contains("Detector.TimeoutMs: 250.0"), "{text}");
+    text.replace("Detector.TimeoutMs: 250.0", &format!("Detector.TimeoutMs: {ms}"))
+}
+
 /// Give the detector of `seq`'s settings a minute per frame instead of 250 ms. The tests that
 /// check the threaded network path count its failures: on a slow CPU without AMX (fp32
 /// detection ~90 ms) with other tests beside it on 2 cores, 250 ms is sometimes exceeded, which
@@ -256,12 +262,7 @@ fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
 fn patient_detector(seq: &Path) {
     let settings = seq.join("settings.yaml");
     let text = std::fs::read_to_string(&settings).unwrap();
-    assert!(text.contains("Detector.TimeoutMs: 250.0"), "{text}");
-    std::fs::write(
-        &settings,
-        text.replace("Detector.TimeoutMs: 250.0", "Detector.TimeoutMs: 60000.0"),
-    )
-    .unwrap();
+    std::fs::write(&settings, with_detector_timeout(&text, "60000.0")).unwrap();
 }
 
 fn simulate_walking(dir: &Path, frames: usize) {
@@ -441,11 +442,7 @@ fn plain_gy_runs_the_shipped_model() {
     assert!(s["frames_with_boxes"].as_u64().unwrap() >= 7, "{s}");
     // A detection slower than Detector.TimeoutMs costs its frame the boxes, not the tracking.
     let slow = tmp.path().join("timeout.yaml");
-    std::fs::write(
-        &slow,
-        original.replace("Detector.TimeoutMs: 250.0", "Detector.TimeoutMs: 0.01"),
-    )
-    .unwrap();
+    std::fs::write(&slow, with_detector_timeout(&original, "0.01")).unwrap();
     let r = run_in(
         &seq,
         &out,

@@ -35,8 +35,8 @@ pub enum BoxSource {
         /// One thread: the detector has its own core beside extraction and tracking (on two
         /// cores, splitting its layers over a busy pool made it slower, docs/BENCHMARKS.md).
         pool: rayon::ThreadPool,
-        /// What the products run in: `bf16` (AMX tiles) or `fp32`, as resolved on this CPU.
-        precision: &'static str,
+        /// What the products run in, as resolved on this CPU: `Bf16` (AMX tiles) or `Fp32`.
+        precision: gy_io::DetectorPrecision,
     },
 }
 
@@ -81,7 +81,7 @@ impl BoxSource {
     /// Recorded in stats.json: timings and boxes differ between the two.
     pub fn precision(&self) -> Option<&'static str> {
         match self {
-            BoxSource::Model { precision, .. } => Some(precision),
+            BoxSource::Model { precision, .. } => Some(precision.name()),
             _ => None,
         }
     }
@@ -144,7 +144,11 @@ impl BoxSource {
         };
         Ok(BoxSource::Model {
             timeout,
-            precision: if bf16 { "bf16" } else { "fp32" },
+            precision: if bf16 {
+                gy_io::DetectorPrecision::Bf16
+            } else {
+                gy_io::DetectorPrecision::Fp32
+            },
             detector: Arc::new(YoloDetector {
                 net,
                 options: DetectOptions {
