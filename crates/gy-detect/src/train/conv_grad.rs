@@ -5,6 +5,7 @@
 //! training step is the same on any thread count.
 
 use super::graph::Batch;
+use super::weight_grad::gemm_nt;
 use crate::nn::ops::{fast_path, Act, Conv, ConvShape, Kernel};
 use crate::nn::Tensor;
 use rayon::prelude::*;
@@ -185,6 +186,48 @@ impl<'a> Kernel<DepthwiseBackArgs<'a>> for DepthwisePlaneBackward {
     }
 }
 
+struct DepthwiseWeightGrad;
+type DepthwiseWeightGradArgs<'a> = (&'a [f32], &'a [f32], &'a ConvGeom, &'a mut [f32], &'a mut PaddedPlanes);
+impl<'a> Kernel<DepthwiseWeightGradArgs<'a>> for DepthwiseWeightGrad {
+    type Output = ();
+    #[inline(always)]
+    fn run((x, dy, geom, dw, pad): DepthwiseWeightGradArgs<'a>) {
+        depthwise_plane_weight_grad(x, dy, geom, dw, pad)
+    }
+}
+
+/// The input gradient of a stride-1 convolution is itself a convolution: the output gradient
+/// correlated with the filters flipped in space and transposed within each group (c2 -> c1),
+/// padded by `k - 1 - p`. Built as an engine [`Conv`], it runs on the inference engine's kernels
+/// (outputs accumulated in registers; for depthwise filters instead of a read-modify-write of
+/// the input gradient per filter tap, for dense ones instead of a general GEMM and col2im).
+/// Strided convolutions (`None`) keep GEMM + col2im.
+fn input_grad_conv(w: &[f32], geom: &ConvGeom) -> Option<Conv> {
+    if geom.s != 1 || geom.p >= geom.k {
+        return None;
+    }
+    let (c1g, c2g, kk) = (geom.c1 / geom.g, geom.c2 / geom.g, geom.k * geom.k);
+    let mut wt = vec![0.0f32; w.len()];
+    for gi in 0..geom.g {
+        for o in 0..c2g {
+            for i in 0..c1g {
+                let src = &w[((gi * c2g + o) * c1g + i) * kk..][..kk];
+                let dst = &mut wt[((gi * c1g + i) * c2g + o) * kk..][..kk];
+                dst.iter_mut().zip(src.iter().rev()).for_each(|(d, &v)| *d = v);
+            }
+        }
+    }
+    let shape = ConvShape {
+        c1: geom.c2,
+        c2: geom.c1,
+        k: geom.k,
+        s: 1,
+        p: geom.k - 1 - geom.p,
+        g: geom.g,
+    };
+    Some(Conv::new(shape, wt, vec![0.0; geom.c1], Act::None))
+}
+
 /// Depthwise forward of one channel plane (the reference forward pass's).
 #[cfg(test)]
 #[inline(always)]
@@ -215,6 +258,104 @@ fn depthwise_plane(x: &[f32], wt: &[f32], geom: &ConvGeom, y: &mut [f32]) {
     }
 }
 
+/// Partial sums of a weight-gradient dot product. One `acc +=` chain cannot be vectorised (IEEE
+/// addition is not associative, so the compiler keeps its order); sixteen independent lanes
+/// summed in a fixed order at the end can, and give the same result on every run.
+const LANES: usize = 16;
+
+/// `sum(g * x)`, adding `v * g` to `dx` on the way (all three the same length).
+#[inline(always)]
+fn dot_and_axpy(g: &[f32], x: &[f32], dx: &mut [f32], v: f32) -> f32 {
+    let body = g.len() / LANES * LANES;
+    let mut lanes = [0.0f32; LANES];
+    for ((gc, xc), dc) in g[..body]
+        .chunks_exact(LANES)
+        .zip(x[..body].chunks_exact(LANES))
+        .zip(dx[..body].chunks_exact_mut(LANES))
+    {
+        for j in 0..LANES {
+            lanes[j] += gc[j] * xc[j];
+            dc[j] += v * gc[j];
+        }
+    }
+    let mut tail = 0.0f32;
+    for ((&gv, &xv), d) in g[body..].iter().zip(&x[body..]).zip(&mut dx[body..]) {
+        tail += gv * xv;
+        *d += v * gv;
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// [`dot_and_axpy`] where `x` and `dx` advance by `s` per element of `g` (strided convolutions).
+#[inline(always)]
+fn dot_and_axpy_strided(g: &[f32], x: &[f32], dx: &mut [f32], v: f32, s: usize) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    for (c, gc) in g.chunks(LANES).enumerate() {
+        for (j, &gv) in gc.iter().enumerate() {
+            let ix = (c * LANES + j) * s;
+            lanes[j] += gv * x[ix];
+            dx[ix] += v * gv;
+        }
+    }
+    lanes.iter().sum()
+}
+
+/// Zero-padded copies of one channel plane for the stride-1 depthwise weight gradient. With the
+/// input padded to width `w + 2p` and the output gradient laid out at that same width (zeros in
+/// the extra columns, which cancel every product that would wrap from one row into the next),
+/// each filter tap's window is one contiguous run of memory: its dot product is one long vector
+/// loop per tap instead of `ho` short ones (rows of 10-40 pixels in the deep layers had left
+/// most of that work to scalar tails).
+#[derive(Default)]
+struct PaddedPlanes {
+    x: Vec<f32>,
+    g: Vec<f32>,
+}
+
+/// The stride-1 depthwise weight gradient of one channel plane, on [`PaddedPlanes`]: adds to `dw`.
+#[inline(always)]
+fn depthwise_plane_weight_grad(x: &[f32], dy: &[f32], geom: &ConvGeom, dw: &mut [f32], pad: &mut PaddedPlanes) {
+    let (h, w, k, p) = (geom.h, geom.w, geom.k, geom.p);
+    let (ho, wo) = (geom.ho(), geom.wo());
+    if ho == 0 || wo == 0 {
+        return;
+    }
+    // Stride 1: wo + k - 1 == wp, so the last tap's window ends exactly at the padded plane's end.
+    let (hp, wp) = (h + 2 * p, w + 2 * p);
+    pad.x.clear();
+    pad.x.resize(hp * wp, 0.0);
+    for (y, row) in x.chunks_exact(w).enumerate() {
+        pad.x[(y + p) * wp + p..][..w].copy_from_slice(row);
+    }
+    pad.g.clear();
+    pad.g.resize(ho * wp, 0.0);
+    for (oy, row) in dy.chunks_exact(wo).enumerate() {
+        pad.g[oy * wp..][..wo].copy_from_slice(row);
+    }
+    let len = (ho - 1) * wp + wo;
+    let g = &pad.g[..len];
+    for ky in 0..k {
+        for kx in 0..k {
+            let off = ky * wp + kx;
+            dw[ky * k + kx] += dot(g, &pad.x[off..off + len]);
+        }
+    }
+}
+
+/// `sum(a * b)` in [`LANES`] partial sums (the same length).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let body = a.len() / LANES * LANES;
+    let mut lanes = [0.0f32; LANES];
+    for (ac, bc) in a[..body].chunks_exact(LANES).zip(b[..body].chunks_exact(LANES)) {
+        for j in 0..LANES {
+            lanes[j] += ac[j] * bc[j];
+        }
+    }
+    let tail: f32 = a[body..].iter().zip(&b[body..]).map(|(&x, &y)| x * y).sum();
+    lanes.iter().sum::<f32>() + tail
+}
+
 /// Depthwise backward of one channel plane: adds to `dx` and `dw`.
 #[inline(always)]
 fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, dx: &mut [f32], dw: &mut [f32]) {
@@ -230,22 +371,17 @@ fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, 
             for kx in 0..k {
                 let v = wt[ky * k + kx];
                 let (lo, hi) = valid_columns(kx, s, geom.p, geom.w, wo);
-                let mut acc = 0.0f32;
-                if s == 1 && hi > lo {
-                    // Contiguous runs: the loop vectorises.
-                    let start = row + lo + kx - geom.p;
-                    let (xs, dxs) = (&x[start..start + hi - lo], &mut dx[start..start + hi - lo]);
-                    for ((&gv, &xv), d) in g[lo..hi].iter().zip(xs).zip(dxs.iter_mut()) {
-                        acc += gv * xv;
-                        *d += v * gv;
-                    }
-                } else {
-                    for (ox, &gv) in g.iter().enumerate().take(hi).skip(lo) {
-                        let ix = row + ox * s + kx - geom.p;
-                        acc += gv * x[ix];
-                        dx[ix] += v * gv;
-                    }
+                if hi <= lo {
+                    continue;
                 }
+                let start = row + lo * s + kx - geom.p;
+                let acc = if s == 1 {
+                    let n = hi - lo;
+                    dot_and_axpy(&g[lo..hi], &x[start..start + n], &mut dx[start..start + n], v)
+                } else {
+                    let span = (hi - lo - 1) * s + 1;
+                    dot_and_axpy_strided(&g[lo..hi], &x[start..start + span], &mut dx[start..start + span], v, s)
+                };
                 dw[ky * k + kx] += acc;
             }
         }
@@ -346,93 +482,103 @@ pub fn backward(
     let out_plane = ho * wo;
     let in_len = x.c * x.h * x.w;
     let (c1g, c2g, kd) = (geom.c1 / geom.g, geom.c2 / geom.g, geom.kdim());
-    let per_image: Vec<(Vec<f32>, Vec<f32>)> = (0..x.n)
-        .into_par_iter()
-        .map(|i| {
-            let img = &x.data[i * in_len..][..in_len];
-            let g = &dy.data[i * geom.c2 * out_plane..][..geom.c2 * out_plane];
-            let mut dw = vec![0.0f32; w.len()];
-            let mut dx = if need_dx { vec![0.0f32; in_len] } else { Vec::new() };
-            if geom.depthwise() {
-                let kk = geom.k * geom.k;
-                let mut scratch = vec![0.0f32; geom.h * geom.w];
-                for c in 0..geom.c2 {
-                    let plane = c * geom.h * geom.w..(c + 1) * geom.h * geom.w;
-                    let dxp = if need_dx {
-                        &mut dx[plane.clone()]
-                    } else {
-                        &mut scratch[..]
-                    };
-                    fast_path::<DepthwisePlaneBackward, _>((
-                        &img[plane.clone()],
-                        &w[c * kk..][..kk],
-                        &g[c * out_plane..][..out_plane],
-                        geom,
-                        dxp,
-                        &mut dw[c * kk..][..kk],
-                    ));
-                }
-            } else {
-                let mut col = vec![0.0f32; if geom.pointwise() { 0 } else { kd * out_plane }];
-                let mut dcol = vec![0.0f32; kd * out_plane];
-                for gi in 0..geom.g {
-                    let src = &img[gi * c1g * geom.h * geom.w..][..c1g * geom.h * geom.w];
-                    let b: &[f32] = if geom.pointwise() {
-                        src
-                    } else {
-                        im2col(src, c1g, geom, &mut col);
-                        &col
-                    };
-                    let gy = &g[gi * c2g * out_plane..][..c2g * out_plane];
-                    // dW_g (c2g x kd) = dY_g (c2g x n) . B^T (n x kd)
+    let dx_conv = if need_dx { input_grad_conv(w, geom) } else { None };
+    // One image's weight and bias gradients; its input gradient goes straight into `dx` (zeroed,
+    // empty when not asked for), in parallel over the images.
+    let image = |i: usize, dx: &mut [f32]| -> (Vec<f32>, Vec<f32>) {
+        let img = &x.data[i * in_len..][..in_len];
+        let g = &dy.data[i * geom.c2 * out_plane..][..geom.c2 * out_plane];
+        let mut dw = vec![0.0f32; w.len()];
+        if geom.depthwise() && geom.s == 1 && (dx_conv.is_some() || !need_dx) {
+            let kk = geom.k * geom.k;
+            let mut pad = PaddedPlanes::default();
+            for c in 0..geom.c2 {
+                fast_path::<DepthwiseWeightGrad, _>((
+                    &img[c * geom.h * geom.w..][..geom.h * geom.w],
+                    &g[c * out_plane..][..out_plane],
+                    geom,
+                    &mut dw[c * kk..][..kk],
+                    &mut pad,
+                ));
+            }
+        } else if geom.depthwise() {
+            let kk = geom.k * geom.k;
+            let mut scratch = vec![0.0f32; geom.h * geom.w];
+            for c in 0..geom.c2 {
+                let plane = c * geom.h * geom.w..(c + 1) * geom.h * geom.w;
+                let dxp = if need_dx {
+                    &mut dx[plane.clone()]
+                } else {
+                    &mut scratch[..]
+                };
+                fast_path::<DepthwisePlaneBackward, _>((
+                    &img[plane.clone()],
+                    &w[c * kk..][..kk],
+                    &g[c * out_plane..][..out_plane],
+                    geom,
+                    dxp,
+                    &mut dw[c * kk..][..kk],
+                ));
+            }
+        } else {
+            let mut col = vec![0.0f32; if geom.pointwise() { 0 } else { kd * out_plane }];
+            let gemm_dx = need_dx && dx_conv.is_none();
+            let mut dcol = vec![0.0f32; if gemm_dx { kd * out_plane } else { 0 }];
+            for gi in 0..geom.g {
+                let src = &img[gi * c1g * geom.h * geom.w..][..c1g * geom.h * geom.w];
+                let b: &[f32] = if geom.pointwise() {
+                    src
+                } else {
+                    im2col(src, c1g, geom, &mut col);
+                    &col
+                };
+                let gy = &g[gi * c2g * out_plane..][..c2g * out_plane];
+                // dW_g (c2g x kd) = dY_g (c2g x n) . B^T (n x kd)
+                gemm_nt(c2g, out_plane, kd, gy, b, &mut dw[gi * c2g * kd..][..c2g * kd]);
+                if gemm_dx {
+                    // dB (kd x n) = W_g^T (kd x c2g) . dY_g (c2g x n)
                     gemm(
+                        kd,
                         c2g,
                         out_plane,
-                        kd,
+                        &w[gi * c2g * kd..],
+                        (1, kd),
                         gy,
                         (out_plane, 1),
-                        b,
-                        (1, out_plane),
                         0.0,
-                        &mut dw[gi * c2g * kd..][..c2g * kd],
+                        &mut dcol,
                     );
-                    if need_dx {
-                        // dB (kd x n) = W_g^T (kd x c2g) . dY_g (c2g x n)
-                        gemm(
-                            kd,
-                            c2g,
-                            out_plane,
-                            &w[gi * c2g * kd..],
-                            (1, kd),
-                            gy,
-                            (out_plane, 1),
-                            0.0,
-                            &mut dcol,
-                        );
-                        let dst = &mut dx[gi * c1g * geom.h * geom.w..][..c1g * geom.h * geom.w];
-                        if geom.pointwise() {
-                            dst.iter_mut().zip(&dcol).for_each(|(d, &v)| *d += v);
-                        } else {
-                            col2im(&dcol, c1g, geom, dst);
-                        }
+                    let dst = &mut dx[gi * c1g * geom.h * geom.w..][..c1g * geom.h * geom.w];
+                    if geom.pointwise() {
+                        dst.iter_mut().zip(&dcol).for_each(|(d, &v)| *d += v);
+                    } else {
+                        col2im(&dcol, c1g, geom, dst);
                     }
                 }
             }
-            (dw, dx)
-        })
-        .collect();
+        }
+        if let Some(conv) = dx_conv.as_ref() {
+            dx.copy_from_slice(&conv.forward(&Tensor::from_vec(geom.c2, ho, wo, g.to_vec())).data);
+        }
+        let dbias = g.chunks(out_plane).map(|plane| plane.iter().sum::<f32>()).collect();
+        (dw, dbias)
+    };
+    let mut dx = need_dx.then(|| Batch::zeros(x.n, x.c, x.h, x.w));
+    let per_image: Vec<(Vec<f32>, Vec<f32>)> = match dx.as_mut() {
+        Some(d) => d
+            .data
+            .par_chunks_mut(in_len)
+            .enumerate()
+            .map(|(i, dxi)| image(i, dxi))
+            .collect(),
+        None => (0..x.n).into_par_iter().map(|i| image(i, &mut [])).collect(),
+    };
+    // Summed in image order: the same on any thread count.
     let mut dw = vec![0.0f32; w.len()];
     let mut dbias = vec![0.0f32; geom.c2];
-    let mut dx = need_dx.then(|| Batch::zeros(x.n, x.c, x.h, x.w));
-    for (i, (dwi, dxi)) in per_image.into_iter().enumerate() {
-        dw.iter_mut().zip(&dwi).for_each(|(a, &b)| *a += b);
-        if let Some(d) = dx.as_mut() {
-            d.data[i * in_len..][..in_len].copy_from_slice(&dxi);
-        }
-        let g = &dy.data[i * geom.c2 * out_plane..][..geom.c2 * out_plane];
-        for (c, plane) in g.chunks(out_plane).enumerate() {
-            dbias[c] += plane.iter().sum::<f32>();
-        }
+    for (dwi, dbi) in &per_image {
+        dw.iter_mut().zip(dwi).for_each(|(a, &b)| *a += b);
+        dbias.iter_mut().zip(dbi).for_each(|(a, &b)| *a += b);
     }
     (dx, dw, dbias)
 }
@@ -480,6 +626,66 @@ mod tests {
                 .zip(&slow.data)
                 .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
             assert!(err < 1e-4, "{c1}->{c2} k{k} s{s} g{g}: {err}");
+        }
+    }
+
+    /// The stride-1 depthwise backward (padded weight-gradient dots, input gradient through the
+    /// engine) against the plain per-tap loops it replaced, on planes from 1x1 to wider than a
+    /// vector and on paddings from 0 to `k - 1`.
+    #[test]
+    fn the_fast_depthwise_backward_equals_the_plain_loops() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut rnd = move || rng.gen::<f32>() - 0.5;
+        for (c, k, p, h, w) in [
+            (16, 5, 2, 10, 10),
+            (8, 5, 2, 1, 1),
+            (8, 3, 1, 7, 37),
+            (4, 3, 0, 9, 5),
+            (4, 3, 2, 6, 6),
+            (32, 5, 2, 20, 18),
+        ] {
+            let geom = ConvGeom {
+                c1: c,
+                c2: c,
+                k,
+                s: 1,
+                p,
+                g: c,
+                h,
+                w,
+            };
+            let (ho, wo) = (geom.ho(), geom.wo());
+            let n = 2;
+            let x = Batch {
+                data: (0..n * c * h * w).map(|_| rnd()).collect(),
+                ..Batch::zeros(n, c, h, w)
+            };
+            let dy = Batch {
+                data: (0..n * c * ho * wo).map(|_| rnd()).collect(),
+                ..Batch::zeros(n, c, ho, wo)
+            };
+            let wt: Vec<f32> = (0..c * k * k).map(|_| rnd()).collect();
+            let (dx, dw, _) = backward(&x, &wt, &dy, &geom, true);
+            let dx = dx.expect("dx was asked for");
+            let mut dx_ref = vec![0.0f32; x.data.len()];
+            let mut dw_ref = vec![0.0f32; wt.len()];
+            let (plane, out_plane, kk) = (h * w, ho * wo, k * k);
+            for i in 0..n {
+                for ch in 0..c {
+                    let at = (i * c + ch) * plane;
+                    depthwise_plane_backward(
+                        &x.data[at..][..plane],
+                        &wt[ch * kk..][..kk],
+                        &dy.data[(i * c + ch) * out_plane..][..out_plane],
+                        &geom,
+                        &mut dx_ref[at..][..plane],
+                        &mut dw_ref[ch * kk..][..kk],
+                    );
+                }
+            }
+            let err = |a: &[f32], b: &[f32]| a.iter().zip(b).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(err(&dx.data, &dx_ref) < 1e-5, "dx, c{c} k{k} p{p} {h}x{w}");
+            assert!(err(&dw, &dw_ref) < 1e-4, "dw, c{c} k{k} p{p} {h}x{w}");
         }
     }
 }

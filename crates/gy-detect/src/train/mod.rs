@@ -18,6 +18,7 @@ pub mod optim;
 pub mod params;
 pub mod trainer;
 pub mod val;
+mod weight_grad;
 
 pub use graph::{Batch, Graph};
 pub use model::{HeadOutput, TrainModel};
