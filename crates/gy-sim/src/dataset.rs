@@ -166,9 +166,13 @@ pub fn write_detection_dataset(
         Ok(())
     })?;
     let names = CLASS_NAMES.map(|n| n.to_string()).join(", ");
+    // The dataset root as an absolute path: yolov5 resolves a relative `path` against its own
+    // folder and gyslam against the yaml's, so the `--out` as typed (relative to the working
+    // directory) would be right for neither.
+    let root = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
     write_file(
         &out.join("data.yaml"),
-        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", out.display()),
+        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", root.display()),
     )?;
     Ok(labels_total.into_inner())
 }

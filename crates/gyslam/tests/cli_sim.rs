@@ -57,6 +57,36 @@ fn a_sequence_in_tum_layout() {
     assert!(seq.load_frame(3).unwrap().depth.data.iter().any(|&d| d > 0));
 }
 
+/// A dataset written to a relative `--out` names its root absolutely, so `gyslam train` and
+/// yolov5 find it from any working directory.
+#[test]
+fn a_detection_dataset_at_a_relative_path_names_its_root_absolutely() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = Command::new(env!("CARGO_BIN_EXE_gyslam"))
+        .args([
+            "sim",
+            "detection-dataset",
+            "--images",
+            "10",
+            "--size",
+            "160x120",
+            "--out",
+            "det",
+        ])
+        .current_dir(tmp.path())
+        .output()
+        .expect("gyslam runs");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let yaml = std::fs::read_to_string(tmp.path().join("det/data.yaml")).unwrap();
+    let root = yaml
+        .lines()
+        .find_map(|l| l.strip_prefix("path: "))
+        .expect("a path line");
+    let root = std::path::Path::new(root);
+    assert!(root.is_absolute(), "{yaml}");
+    assert_eq!(root, std::fs::canonicalize(tmp.path().join("det")).unwrap());
+}
+
 #[test]
 fn detection_dataset_and_suite() {
     let tmp = tempfile::tempdir().unwrap();

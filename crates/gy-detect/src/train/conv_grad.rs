@@ -1,8 +1,10 @@
-//! Convolution forward and backward on batches (NCHW) for training: dense and grouped ones as
-//! im2col + GEMM (`matrixmultiply`, whose strides give the transposed products for free),
-//! depthwise ones directly (an im2col of a depthwise filter is mostly copying). Images of a
-//! batch run in parallel; weight gradients are summed over images in a fixed order, so a
-//! training step is the same on any thread count.
+//! Convolution forward and backward on batches (NCHW) for training. The forward pass and the
+//! input gradient of stride-1 filters (itself a convolution, see [`input_grad_conv`]) run on the
+//! inference engine's kernels; weight gradients of dense filters are products of the output
+//! gradient with the input or its im2col matrix ([`super::weight_grad`]), those of depthwise
+//! filters dot products over padded planes; strided filters' input gradients are GEMM + col2im
+//! (dense) or tap-by-tap loops (depthwise). Images of a batch run in parallel; weight gradients
+//! are summed over images in a fixed order, so a training step is the same on any thread count.
 
 use super::graph::Batch;
 use super::weight_grad::gemm_nt;
@@ -263,43 +265,6 @@ fn depthwise_plane(x: &[f32], wt: &[f32], geom: &ConvGeom, y: &mut [f32]) {
 /// summed in a fixed order at the end can, and give the same result on every run.
 const LANES: usize = 16;
 
-/// `sum(g * x)`, adding `v * g` to `dx` on the way (all three the same length).
-#[inline(always)]
-fn dot_and_axpy(g: &[f32], x: &[f32], dx: &mut [f32], v: f32) -> f32 {
-    let body = g.len() / LANES * LANES;
-    let mut lanes = [0.0f32; LANES];
-    for ((gc, xc), dc) in g[..body]
-        .chunks_exact(LANES)
-        .zip(x[..body].chunks_exact(LANES))
-        .zip(dx[..body].chunks_exact_mut(LANES))
-    {
-        for j in 0..LANES {
-            lanes[j] += gc[j] * xc[j];
-            dc[j] += v * gc[j];
-        }
-    }
-    let mut tail = 0.0f32;
-    for ((&gv, &xv), d) in g[body..].iter().zip(&x[body..]).zip(&mut dx[body..]) {
-        tail += gv * xv;
-        *d += v * gv;
-    }
-    lanes.iter().sum::<f32>() + tail
-}
-
-/// [`dot_and_axpy`] where `x` and `dx` advance by `s` per element of `g` (strided convolutions).
-#[inline(always)]
-fn dot_and_axpy_strided(g: &[f32], x: &[f32], dx: &mut [f32], v: f32, s: usize) -> f32 {
-    let mut lanes = [0.0f32; LANES];
-    for (c, gc) in g.chunks(LANES).enumerate() {
-        for (j, &gv) in gc.iter().enumerate() {
-            let ix = (c * LANES + j) * s;
-            lanes[j] += gv * x[ix];
-            dx[ix] += v * gv;
-        }
-    }
-    lanes.iter().sum()
-}
-
 /// Zero-padded copies of one channel plane for the stride-1 depthwise weight gradient. With the
 /// input padded to width `w + 2p` and the output gradient laid out at that same width (zeros in
 /// the extra columns, which cancel every product that would wrap from one row into the next),
@@ -356,7 +321,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     lanes.iter().sum::<f32>() + tail
 }
 
-/// Depthwise backward of one channel plane: adds to `dx` and `dw`.
+/// Depthwise backward of one channel plane, tap by tap (strided filters): adds to `dx` and `dw`.
 #[inline(always)]
 fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, dx: &mut [f32], dw: &mut [f32]) {
     let (ho, wo, k, s) = (geom.ho(), geom.wo(), geom.k, geom.s);
@@ -371,17 +336,23 @@ fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, 
             for kx in 0..k {
                 let v = wt[ky * k + kx];
                 let (lo, hi) = valid_columns(kx, s, geom.p, geom.w, wo);
-                if hi <= lo {
-                    continue;
-                }
-                let start = row + lo * s + kx - geom.p;
-                let acc = if s == 1 {
-                    let n = hi - lo;
-                    dot_and_axpy(&g[lo..hi], &x[start..start + n], &mut dx[start..start + n], v)
+                let mut acc = 0.0f32;
+                if s == 1 && hi > lo {
+                    // Stride 1 runs here only as the tests' reference (training takes the padded
+                    // weight gradient and the engine's input gradient).
+                    let start = row + lo + kx - geom.p;
+                    let (xs, dxs) = (&x[start..start + hi - lo], &mut dx[start..start + hi - lo]);
+                    for ((&gv, &xv), d) in g[lo..hi].iter().zip(xs).zip(dxs.iter_mut()) {
+                        acc += gv * xv;
+                        *d += v * gv;
+                    }
                 } else {
-                    let span = (hi - lo - 1) * s + 1;
-                    dot_and_axpy_strided(&g[lo..hi], &x[start..start + span], &mut dx[start..start + span], v, s)
-                };
+                    for (ox, &gv) in g.iter().enumerate().take(hi).skip(lo) {
+                        let ix = row + ox * s + kx - geom.p;
+                        acc += gv * x[ix];
+                        dx[ix] += v * gv;
+                    }
+                }
                 dw[ky * k + kx] += acc;
             }
         }

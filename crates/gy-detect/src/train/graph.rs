@@ -311,15 +311,16 @@ impl Graph {
         let c: usize = parts.iter().map(|&p| self.values[p].c).sum();
         let mut y = Batch::zeros(n, c, h, w);
         let plane = h * w;
-        for i in 0..n {
-            let mut off = i * c * plane;
+        let values = &self.values;
+        y.data.par_chunks_mut(c * plane).enumerate().for_each(|(i, out)| {
+            let mut off = 0;
             for &p in parts {
-                let v = &self.values[p];
+                let v = &values[p];
                 let len = v.c * plane;
-                y.data[off..off + len].copy_from_slice(&v.data[i * len..][..len]);
+                out[off..off + len].copy_from_slice(&v.data[i * len..][..len]);
                 off += len;
             }
-        }
+        });
         self.push(Node::Concat(parts.to_vec()), y)
     }
 
@@ -530,9 +531,9 @@ impl Graph {
                         let v = &self.values[part];
                         let mut d = v.same_shape();
                         let len = v.c * plane;
-                        for i in 0..v.n {
-                            d.data[i * len..][..len].copy_from_slice(&gy.data[(i * gy.c + off_c) * plane..][..len]);
-                        }
+                        d.data.par_chunks_mut(len).enumerate().for_each(|(i, di)| {
+                            di.copy_from_slice(&gy.data[(i * gy.c + off_c) * plane..][..len]);
+                        });
                         off_c += v.c;
                         accumulate(&mut grads[part], d);
                     }
@@ -687,7 +688,9 @@ impl Graph {
 }
 
 fn add_into(dst: &mut [f32], src: &[f32]) {
-    dst.iter_mut().zip(src).for_each(|(a, &b)| *a += b);
+    dst.par_chunks_mut(1 << 14)
+        .zip(src.par_chunks(1 << 14))
+        .for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(a, &b)| *a += b));
 }
 
 fn accumulate(slot: &mut Option<Batch>, g: Batch) {
