@@ -17,9 +17,26 @@ fn default_sigpipe() {
     }
 }
 
+/// Keep freed memory in the process. glibc hands every freed block above its mmap threshold
+/// (128 KiB at first) back to the kernel and maps fresh pages, zeroed by the kernel on first
+/// touch, for the next: the detector's activations, allocated and freed every frame, cost ~1,300
+/// page faults (5 MB of zeroing) per 320x256 detection, and a training step ~50,000. With the
+/// threshold at glibc's maximum (32 MiB) and trimming only above 256 MiB free, those blocks are
+/// reused from the heap (the process keeps its peak size, which it reaches every frame anyway).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
+    }
+}
+
 fn main() {
     #[cfg(unix)]
     default_sigpipe();
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    keep_freed_memory();
     let cli = cli::Cli::parse();
     let result = match cli.command {
         cli::Command::Eval { metric } => commands::eval::run(metric),
