@@ -196,22 +196,7 @@ impl<'a> BundleAdjuster<'a> {
                     }
                     blocks[i * np + i] = d;
                 }
-                for (l, obs) in by_point.iter().enumerate() {
-                    let Some(inv) = hll_inv[l] else { continue };
-                    for (i, &a) in obs.iter().enumerate() {
-                        let (sa, wa) = hpl[a].expect("listed");
-                        let wa_inv = wa * inv;
-                        rhs_blocks[sa] -= wa_inv * bl[l];
-                        blocks[sa * np + sa] -= wa_inv * wa.transpose();
-                        // The system is symmetric: each pair once, its transpose for the other.
-                        for &b in &obs[i + 1..] {
-                            let (sb, wb) = hpl[b].expect("listed");
-                            let block = wa_inv * wb.transpose();
-                            blocks[sa * np + sb] -= block;
-                            blocks[sb * np + sa] -= block.transpose();
-                        }
-                    }
-                }
+                reduce_points(&by_point, &hll_inv, &hpl, &bl, np, &mut blocks, &mut rhs_blocks);
                 let mut s = DMatrix::<f64>::zeros(6 * np, 6 * np);
                 let mut rhs = DVector::<f64>::zeros(6 * np);
                 for i in 0..np {
@@ -263,6 +248,98 @@ impl<'a> BundleAdjuster<'a> {
             }
         }
         current
+    }
+}
+
+/// Eliminate the points from the normal equations: for each point, subtract `W V^-1 W^T` from
+/// the camera blocks and `W V^-1 b_l` from their right-hand sides. This is most of a local BA's
+/// time (a point seen by m free cameras costs m(m+1)/2 6x6 blocks), so it is compiled for AVX2 +
+/// FMA where the CPU has them: the crate is built for baseline x86-64, whose SSE2 does these
+/// products two doubles at a time. The arithmetic is the same on both paths (no contraction
+/// into FMA), so results do not depend on the CPU.
+fn reduce_points(
+    by_point: &[Vec<usize>],
+    hll_inv: &[Option<Matrix3<f64>>],
+    hpl: &[Option<(usize, Matrix6x3<f64>)>],
+    bl: &[Vector3<f64>],
+    np: usize,
+    blocks: &mut [Matrix6<f64>],
+    rhs_blocks: &mut [Vector6<f64>],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn wide(
+            by_point: &[Vec<usize>],
+            hll_inv: &[Option<Matrix3<f64>>],
+            hpl: &[Option<(usize, Matrix6x3<f64>)>],
+            bl: &[Vector3<f64>],
+            np: usize,
+            blocks: &mut [Matrix6<f64>],
+            rhs_blocks: &mut [Vector6<f64>],
+        ) {
+            reduce_points_body(by_point, hll_inv, hpl, bl, np, blocks, rhs_blocks)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { wide(by_point, hll_inv, hpl, bl, np, blocks, rhs_blocks) };
+        }
+    }
+    reduce_points_body(by_point, hll_inv, hpl, bl, np, blocks, rhs_blocks)
+}
+
+/// `block -= a * b^T` for 6x3 `a`, `b`, written out so that it inlines into the caller's
+/// target features (nalgebra's product is a separate, baseline-compiled function).
+#[inline(always)]
+fn sub_a_bt(block: &mut Matrix6<f64>, a: &Matrix6x3<f64>, b: &Matrix6x3<f64>) {
+    for c in 0..6 {
+        let (b0, b1, b2) = (b[(c, 0)], b[(c, 1)], b[(c, 2)]);
+        for r in 0..6 {
+            block[(r, c)] -= a[(r, 0)] * b0 + a[(r, 1)] * b1 + a[(r, 2)] * b2;
+        }
+    }
+}
+
+#[inline(always)]
+fn reduce_points_body(
+    by_point: &[Vec<usize>],
+    hll_inv: &[Option<Matrix3<f64>>],
+    hpl: &[Option<(usize, Matrix6x3<f64>)>],
+    bl: &[Vector3<f64>],
+    np: usize,
+    blocks: &mut [Matrix6<f64>],
+    rhs_blocks: &mut [Vector6<f64>],
+) {
+    let mut w_inv: Vec<(usize, Matrix6x3<f64>, Matrix6x3<f64>)> = Vec::new();
+    for (l, obs) in by_point.iter().enumerate() {
+        let Some(inv) = hll_inv[l] else { continue };
+        // W_a V^-1, once per observation.
+        w_inv.clear();
+        for &a in obs {
+            let (sa, wa) = hpl[a].expect("listed");
+            let mut wi = Matrix6x3::<f64>::zeros();
+            for c in 0..3 {
+                for r in 0..6 {
+                    wi[(r, c)] = wa[(r, 0)] * inv[(0, c)] + wa[(r, 1)] * inv[(1, c)] + wa[(r, 2)] * inv[(2, c)];
+                }
+            }
+            w_inv.push((sa, wa, wi));
+        }
+        let b = bl[l];
+        for (i, &(sa, wa, wa_inv)) in w_inv.iter().enumerate() {
+            let rhs = &mut rhs_blocks[sa];
+            for r in 0..6 {
+                rhs[r] -= wa_inv[(r, 0)] * b[0] + wa_inv[(r, 1)] * b[1] + wa_inv[(r, 2)] * b[2];
+            }
+            sub_a_bt(&mut blocks[sa * np + sa], &wa_inv, &wa);
+            // The system is symmetric: each pair once, its transpose for the other.
+            for &(sb, wb, _) in &w_inv[i + 1..] {
+                let mut block = Matrix6::<f64>::zeros();
+                sub_a_bt(&mut block, &wa_inv, &wb);
+                blocks[sa * np + sb] += block;
+                blocks[sb * np + sa] += block.transpose();
+            }
+        }
     }
 }
 

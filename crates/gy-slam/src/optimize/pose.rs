@@ -7,7 +7,9 @@
 use gy_geom::{Se3, Vec3};
 use nalgebra::{Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6};
 
-use super::reprojection::{chi2_threshold, huber_cost, huber_weight, point_jacobian_pose, project_stereo};
+use super::reprojection::{
+    chi2_threshold, huber_cost, huber_weight, point_jacobian_pose, project_stereo, project_stereo_point,
+};
 use crate::rig::Rig;
 
 /// One matched map point as the pose optimiser sees it.
@@ -37,14 +39,29 @@ const ITERATIONS: usize = 10;
 fn error(o: &PoseObservation, pose: &Se3, rig: &Rig) -> Option<(f64, Vector3<f64>, SMatrix<f64, 3, 6>)> {
     let pc = pose.transform_point(&o.point.into()).coords;
     let (pred, jp) = project_stereo(&pc, rig)?;
-    let obs = Vector3::new(o.u, o.v, o.right_u.unwrap_or(0.0));
-    let mut e = obs - pred;
+    let (chi2, e) = weighted_residual(o, pred);
     let mut j = -(jp * point_jacobian_pose(&pc));
     if o.right_u.is_none() {
-        e.z = 0.0;
         j.row_mut(2).fill(0.0);
     }
-    Some((e.norm_squared() * o.inv_sigma2, e, j))
+    Some((chi2, e, j))
+}
+
+/// [`error`]'s squared error alone (costs and inlier tests need no Jacobian: about half of all
+/// evaluations).
+fn chi2(o: &PoseObservation, pose: &Se3, rig: &Rig) -> Option<f64> {
+    let pc = pose.transform_point(&o.point.into()).coords;
+    Some(weighted_residual(o, project_stereo_point(&pc, rig)?).0)
+}
+
+#[inline]
+fn weighted_residual(o: &PoseObservation, pred: Vector3<f64>) -> (f64, Vector3<f64>) {
+    let obs = Vector3::new(o.u, o.v, o.right_u.unwrap_or(0.0));
+    let mut e = obs - pred;
+    if o.right_u.is_none() {
+        e.z = 0.0;
+    }
+    (e.norm_squared() * o.inv_sigma2, e)
 }
 
 fn threshold(o: &PoseObservation) -> f64 {
@@ -56,9 +73,9 @@ fn cost(obs: &[PoseObservation], inliers: &[bool], pose: &Se3, rig: &Rig, robust
     obs.iter()
         .zip(inliers)
         .filter(|(_, &keep)| keep)
-        .map(|(o, _)| match error(o, pose, rig) {
-            Some((chi2, _, _)) if robust => huber_cost(chi2, threshold(o)),
-            Some((chi2, _, _)) => chi2,
+        .map(|(o, _)| match chi2(o, pose, rig) {
+            Some(chi2) if robust => huber_cost(chi2, threshold(o)),
+            Some(chi2) => chi2,
             // Behind the camera: as bad as a far outlier.
             None => 1e6,
         })
@@ -139,7 +156,7 @@ pub fn optimize_pose(initial: &Se3, observations: &[PoseObservation], rig: &Rig)
         pose = solve(observations, &inliers, initial, rig, robust);
         let mut count = 0;
         for (o, keep) in observations.iter().zip(inliers.iter_mut()) {
-            *keep = matches!(error(o, &pose, rig), Some((chi2, _, _)) if chi2 <= threshold(o));
+            *keep = matches!(chi2(o, &pose, rig), Some(chi2) if chi2 <= threshold(o));
             count += *keep as usize;
         }
         if count < 10 {

@@ -49,22 +49,30 @@ pub fn huber_weight(chi2: f64, delta2: f64) -> f64 {
 /// `None` when the point is (nearly) behind the camera.
 #[inline]
 pub fn project_stereo(pc: &Vec3, rig: &Rig) -> Option<(Vector3<f64>, SMatrix<f64, 3, 3>)> {
-    if pc.z <= 1e-6 {
-        return None;
-    }
+    let pred = project_stereo_point(pc, rig)?;
     let c = &rig.camera;
     let iz = 1.0 / pc.z;
     let iz2 = iz * iz;
-    let u = c.fx * pc.x * iz + c.cx;
-    let v = c.fy * pc.y * iz + c.cy;
-    let ur = u - rig.bf * iz;
     #[rustfmt::skip]
     let j = SMatrix::<f64, 3, 3>::new(
         c.fx * iz, 0.0, -c.fx * pc.x * iz2,
         0.0, c.fy * iz, -c.fy * pc.y * iz2,
         c.fx * iz, 0.0, -c.fx * pc.x * iz2 + rig.bf * iz2,
     );
-    Some((Vector3::new(u, v, ur), j))
+    Some((pred, j))
+}
+
+/// [`project_stereo`]'s `(u, v, u_right)` alone, for costs that need no Jacobian.
+#[inline]
+pub fn project_stereo_point(pc: &Vec3, rig: &Rig) -> Option<Vector3<f64>> {
+    if pc.z <= 1e-6 {
+        return None;
+    }
+    let c = &rig.camera;
+    let iz = 1.0 / pc.z;
+    let u = c.fx * pc.x * iz + c.cx;
+    let v = c.fy * pc.y * iz + c.cy;
+    Some(Vector3::new(u, v, u - rig.bf * iz))
 }
 
 /// Jacobian of the camera point with respect to a left perturbation `exp(d) * T` of the pose,
