@@ -133,6 +133,17 @@ fn im2col(x: &[f32], c: usize, geom: &ConvGeom, col: &mut [f32]) {
     }
 }
 
+/// The `B` of a group's product: its `c` input channels themselves for 1x1 filters, else their
+/// im2col matrix (written into `col`).
+fn group_columns<'a>(src: &'a [f32], c: usize, geom: &ConvGeom, col: &'a mut [f32]) -> &'a [f32] {
+    if geom.pointwise() {
+        src
+    } else {
+        im2col(src, c, geom, col);
+        col
+    }
+}
+
 /// The adjoint of [`im2col`]: add the columns back into the image's gradient.
 fn col2im(col: &[f32], c: usize, geom: &ConvGeom, dx: &mut [f32]) {
     let (ho, wo, k) = (geom.ho(), geom.wo(), geom.k);
@@ -413,12 +424,7 @@ pub fn forward_reference(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &Conv
                 };
                 for gi in 0..geom.g {
                     let src = &img[gi * c1g * geom.h * geom.w..][..c1g * geom.h * geom.w];
-                    let b: &[f32] = if geom.pointwise() {
-                        src
-                    } else {
-                        im2col(src, c1g, geom, &mut col);
-                        &col
-                    };
+                    let b = group_columns(src, c1g, geom, &mut col);
                     gemm(
                         c2g,
                         kd,
@@ -497,12 +503,7 @@ pub fn backward(
             let mut dcol = vec![0.0f32; if gemm_dx { kd * out_plane } else { 0 }];
             for gi in 0..geom.g {
                 let src = &img[gi * c1g * geom.h * geom.w..][..c1g * geom.h * geom.w];
-                let b: &[f32] = if geom.pointwise() {
-                    src
-                } else {
-                    im2col(src, c1g, geom, &mut col);
-                    &col
-                };
+                let b = group_columns(src, c1g, geom, &mut col);
                 let gy = &g[gi * c2g * out_plane..][..c2g * out_plane];
                 // dW_g (c2g x kd) = dY_g (c2g x n) . B^T (n x kd)
                 gemm_nt(c2g, out_plane, kd, gy, b, &mut dw[gi * c2g * kd..][..c2g * kd]);

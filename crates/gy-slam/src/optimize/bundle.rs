@@ -196,7 +196,14 @@ impl<'a> BundleAdjuster<'a> {
                     }
                     blocks[i * np + i] = d;
                 }
-                reduce_points(&by_point, &hll_inv, &hpl, &bl, np, &mut blocks, &mut rhs_blocks);
+                let elimination = Elimination {
+                    by_point: &by_point,
+                    hll_inv: &hll_inv,
+                    hpl: &hpl,
+                    bl: &bl,
+                    np,
+                };
+                reduce_points(&elimination, &mut blocks, &mut rhs_blocks);
                 let mut s = DMatrix::<f64>::zeros(6 * np, 6 * np);
                 let mut rhs = DVector::<f64>::zeros(6 * np);
                 for i in 0..np {
@@ -251,41 +258,35 @@ impl<'a> BundleAdjuster<'a> {
     }
 }
 
+/// What the point elimination reads: per point its observations by free cameras, its damped
+/// inverse information block and its right-hand side; per observation its pose slot and `W`.
+struct Elimination<'a> {
+    by_point: &'a [Vec<usize>],
+    hll_inv: &'a [Option<Matrix3<f64>>],
+    hpl: &'a [Option<(usize, Matrix6x3<f64>)>],
+    bl: &'a [Vector3<f64>],
+    np: usize,
+}
+
 /// Eliminate the points from the normal equations: for each point, subtract `W V^-1 W^T` from
 /// the camera blocks and `W V^-1 b_l` from their right-hand sides. This is most of a local BA's
 /// time (a point seen by m free cameras costs m(m+1)/2 6x6 blocks), so it is compiled for AVX2 +
 /// FMA where the CPU has them: the crate is built for baseline x86-64, whose SSE2 does these
 /// products two doubles at a time. The arithmetic is the same on both paths (no contraction
 /// into FMA), so results do not depend on the CPU.
-fn reduce_points(
-    by_point: &[Vec<usize>],
-    hll_inv: &[Option<Matrix3<f64>>],
-    hpl: &[Option<(usize, Matrix6x3<f64>)>],
-    bl: &[Vector3<f64>],
-    np: usize,
-    blocks: &mut [Matrix6<f64>],
-    rhs_blocks: &mut [Vector6<f64>],
-) {
+fn reduce_points(e: &Elimination, blocks: &mut [Matrix6<f64>], rhs_blocks: &mut [Vector6<f64>]) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn wide(
-            by_point: &[Vec<usize>],
-            hll_inv: &[Option<Matrix3<f64>>],
-            hpl: &[Option<(usize, Matrix6x3<f64>)>],
-            bl: &[Vector3<f64>],
-            np: usize,
-            blocks: &mut [Matrix6<f64>],
-            rhs_blocks: &mut [Vector6<f64>],
-        ) {
-            reduce_points_body(by_point, hll_inv, hpl, bl, np, blocks, rhs_blocks)
+        unsafe fn wide(e: &Elimination, blocks: &mut [Matrix6<f64>], rhs_blocks: &mut [Vector6<f64>]) {
+            reduce_points_body(e, blocks, rhs_blocks)
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { wide(by_point, hll_inv, hpl, bl, np, blocks, rhs_blocks) };
+            return unsafe { wide(e, blocks, rhs_blocks) };
         }
     }
-    reduce_points_body(by_point, hll_inv, hpl, bl, np, blocks, rhs_blocks)
+    reduce_points_body(e, blocks, rhs_blocks)
 }
 
 /// `block -= a * b^T` for 6x3 `a`, `b`, written out so that it inlines into the caller's
@@ -301,15 +302,14 @@ fn sub_a_bt(block: &mut Matrix6<f64>, a: &Matrix6x3<f64>, b: &Matrix6x3<f64>) {
 }
 
 #[inline(always)]
-fn reduce_points_body(
-    by_point: &[Vec<usize>],
-    hll_inv: &[Option<Matrix3<f64>>],
-    hpl: &[Option<(usize, Matrix6x3<f64>)>],
-    bl: &[Vector3<f64>],
-    np: usize,
-    blocks: &mut [Matrix6<f64>],
-    rhs_blocks: &mut [Vector6<f64>],
-) {
+fn reduce_points_body(e: &Elimination, blocks: &mut [Matrix6<f64>], rhs_blocks: &mut [Vector6<f64>]) {
+    let Elimination {
+        by_point,
+        hll_inv,
+        hpl,
+        bl,
+        np,
+    } = *e;
     let mut w_inv: Vec<(usize, Matrix6x3<f64>, Matrix6x3<f64>)> = Vec::new();
     for (l, obs) in by_point.iter().enumerate() {
         let Some(inv) = hll_inv[l] else { continue };
