@@ -59,7 +59,7 @@ impl ConvGeom {
 
 /// `c (m x n, row-major) = beta * c + a . b` with `a`, `b` given by row and column strides.
 #[allow(clippy::too_many_arguments)]
-fn gemm(
+pub(super) fn gemm(
     m: usize,
     k: usize,
     n: usize,
@@ -370,6 +370,11 @@ fn depthwise_plane_backward(x: &[f32], wt: &[f32], dy: &[f32], geom: &ConvGeom, 
     }
 }
 
+/// One image (`c x h x w`) through an engine convolution into `out`.
+fn engine_forward(conv: &Conv, image: &[f32], (c, h, w): (usize, usize, usize), out: &mut [f32]) {
+    out.copy_from_slice(&conv.forward(&Tensor::from_vec(c, h, w, image.to_vec())).data);
+}
+
 /// `y = conv(x, w) + bias`, through the inference engine's kernels (weights packed once per
 /// call, then every image of the batch in parallel): the same arithmetic the trained network
 /// will run, and 2-4x faster than im2col + a general GEMM.
@@ -386,10 +391,7 @@ pub fn forward(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &ConvGeom) -> B
     y.data
         .par_chunks_mut(geom.c2 * ho * wo)
         .enumerate()
-        .for_each(|(i, out)| {
-            let img = Tensor::from_vec(x.c, x.h, x.w, x.data[i * in_len..][..in_len].to_vec());
-            out.copy_from_slice(&conv.forward(&img).data);
-        });
+        .for_each(|(i, out)| engine_forward(&conv, &x.data[i * in_len..][..in_len], (x.c, x.h, x.w), out));
     y
 }
 
@@ -530,7 +532,7 @@ pub fn backward(
             }
         }
         if let Some(conv) = dx_conv.as_ref() {
-            dx.copy_from_slice(&conv.forward(&Tensor::from_vec(geom.c2, ho, wo, g.to_vec())).data);
+            engine_forward(conv, g, (geom.c2, ho, wo), dx);
         }
         let dbias = g.chunks(out_plane).map(|plane| plane.iter().sum::<f32>()).collect();
         (dw, dbias)

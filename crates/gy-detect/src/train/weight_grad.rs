@@ -20,25 +20,7 @@ pub(super) fn gemm_nt(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mu
         unsafe { avx512::gemm_nt(m, k, n, a, b, c) };
         return;
     }
-    // SAFETY: the assert above bounds every element the strides address inside the slices.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            1,
-            k as isize,
-            0.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        )
-    }
+    super::conv_grad::gemm(m, k, n, a, (k, 1), b, (1, k), 0.0, c);
 }
 
 #[cfg(target_arch = "x86_64")]

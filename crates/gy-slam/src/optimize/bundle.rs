@@ -13,7 +13,9 @@ use gy_geom::{Se3, Vec3};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x6, Matrix6, Matrix6x3, Vector3, Vector6};
 
 use super::pose::retract;
-use super::reprojection::{chi2_threshold, huber_cost, huber_weight, point_jacobian_pose, project_stereo};
+use super::reprojection::{
+    chi2_threshold, huber_cost, huber_weight, point_jacobian_pose, project_stereo, project_stereo_point,
+};
 use crate::rig::Rig;
 
 /// Information of a depth-backed observation's disparity relative to its pixel coordinates.
@@ -69,25 +71,43 @@ impl BaProblem {
     fn linearise(&self, o: &BaObservation, pose: &Se3, point: &Vec3, rig: &Rig) -> Option<Linearised> {
         let pc = pose.transform_point(&(*point).into()).coords;
         let (pred, jp) = project_stereo(&pc, rig)?;
-        let mut e = Vector3::new(o.u, o.v, o.right_u.unwrap_or(0.0)) - pred;
+        let (e, chi2) = residual(o, pred);
         let mut j_pose = -(jp * point_jacobian_pose(&pc));
         let mut j_point = -(jp * pose.rotation.to_rotation_matrix().matrix());
         if o.right_u.is_none() {
-            e.z = 0.0;
             j_pose.row_mut(2).fill(0.0);
             j_point.row_mut(2).fill(0.0);
         } else {
-            // The depth as a disparity residual (u - u_right), decorrelated from the u error and
-            // weighted by the depth sensor's precision; see DISPARITY_INFORMATION.
+            // The disparity row, as in `residual`.
             let w = DISPARITY_INFORMATION.sqrt();
-            e.z = (e.x - e.z) * w;
             let (jp0, jp2) = (j_pose.row(0).into_owned(), j_pose.row(2).into_owned());
             j_pose.set_row(2, &((jp0 - jp2) * w));
             let (jl0, jl2) = (j_point.row(0).into_owned(), j_point.row(2).into_owned());
             j_point.set_row(2, &((jl0 - jl2) * w));
         }
-        Some((e, e.norm_squared() * o.inv_sigma2, j_pose, j_point))
+        Some((e, chi2, j_pose, j_point))
     }
+
+    /// [`BaProblem::linearise`]'s chi-square alone (costs and outlier tests need no Jacobians).
+    fn chi2(&self, o: &BaObservation, pose: &Se3, point: &Vec3, rig: &Rig) -> Option<f64> {
+        let pc = pose.transform_point(&(*point).into()).coords;
+        Some(residual(o, project_stereo_point(&pc, rig)?).1)
+    }
+}
+
+/// Residual and information-weighted chi-square of one observation given its prediction
+/// `(u, v, u_right)`.
+#[inline]
+fn residual(o: &BaObservation, pred: Vector3<f64>) -> (Vector3<f64>, f64) {
+    let mut e = Vector3::new(o.u, o.v, o.right_u.unwrap_or(0.0)) - pred;
+    if o.right_u.is_none() {
+        e.z = 0.0;
+    } else {
+        // The depth as a disparity residual (u - u_right), decorrelated from the u error and
+        // weighted by the depth sensor's precision; see DISPARITY_INFORMATION.
+        e.z = (e.x - e.z) * DISPARITY_INFORMATION.sqrt();
+    }
+    (e, e.norm_squared() * o.inv_sigma2)
 }
 
 /// A problem bound to its camera model.
@@ -104,14 +124,12 @@ impl<'a> BundleAdjuster<'a> {
     /// Chi-square of observation `k` at the current estimates (`None`: behind the camera).
     pub fn chi2(&self, k: usize) -> Option<f64> {
         let o = &self.problem.observations[k];
-        self.problem
-            .linearise(
-                o,
-                &self.problem.cameras[o.camera].pose,
-                &self.problem.points[o.point],
-                self.rig,
-            )
-            .map(|l| l.1)
+        self.problem.chi2(
+            o,
+            &self.problem.cameras[o.camera].pose,
+            &self.problem.points[o.point],
+            self.rig,
+        )
     }
 
     fn cost(&self, cameras: &[BaCamera], points: &[Vec3], active: &[bool], robust: bool) -> f64 {
@@ -119,10 +137,10 @@ impl<'a> BundleAdjuster<'a> {
         for (o, _) in self.problem.observations.iter().zip(active).filter(|(_, &a)| a) {
             match self
                 .problem
-                .linearise(o, &cameras[o.camera].pose, &points[o.point], self.rig)
+                .chi2(o, &cameras[o.camera].pose, &points[o.point], self.rig)
             {
-                Some((_, chi2, ..)) if robust => total += huber_cost(chi2, o.threshold()),
-                Some((_, chi2, ..)) => total += chi2,
+                Some(chi2) if robust => total += huber_cost(chi2, o.threshold()),
+                Some(chi2) => total += chi2,
                 None => total += 1e6,
             }
         }
