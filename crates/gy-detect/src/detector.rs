@@ -68,23 +68,31 @@ pub fn letterbox(image: &RgbImage, size: usize, stride: usize) -> Letterbox {
     let (right, bottom) = ((dw + 0.1).round() as usize, (dh + 0.1).round() as usize);
     let (w, h) = (nw + left + right, nh + top + bottom);
     let mut t = Tensor::from_vec(3, h, w, vec![114.0 / 255.0; 3 * h * w]);
-    // Bilinear at pixel centres (OpenCV's INTER_LINEAR).
+    // Bilinear at pixel centres (OpenCV's INTER_LINEAR). Each output column's two source
+    // columns and weight are the same on every row: computed once (per-pixel `get_pixel` with
+    // clamping was 5% of a detection on a 2-vCPU Skylake VM).
     let (sx, sy) = (w0 / nw as f32, h0 / nh as f32);
-    let px = |x: i64, y: i64, c: usize| {
-        image
-            .get_pixel(x.clamp(0, w0 as i64 - 1) as u32, y.clamp(0, h0 as i64 - 1) as u32)
-            .0[c] as f32
-    };
+    let (iw, ih) = (image.width() as usize, image.height() as usize);
+    let columns: Vec<(usize, usize, f32)> = (0..nw)
+        .map(|x| {
+            let fx = ((x as f32 + 0.5) * sx - 0.5).max(0.0);
+            let (x0, tx) = (fx.floor() as usize, fx - fx.floor());
+            (x0.min(iw - 1), (x0 + 1).min(iw - 1), tx)
+        })
+        .collect();
+    let raw = image.as_raw();
+    let plane = h * w;
     for y in 0..nh {
         let fy = ((y as f32 + 0.5) * sy - 0.5).max(0.0);
-        let (y0, ty) = (fy.floor() as i64, fy - fy.floor());
-        for x in 0..nw {
-            let fx = ((x as f32 + 0.5) * sx - 0.5).max(0.0);
-            let (x0, tx) = (fx.floor() as i64, fx - fx.floor());
+        let (y0, ty) = (fy.floor() as usize, fy - fy.floor());
+        let (r0, r1) = (y0.min(ih - 1) * iw * 3, (y0 + 1).min(ih - 1) * iw * 3);
+        let out = (y + top) * w + left;
+        for (x, &(x0, x1, tx)) in columns.iter().enumerate() {
             for c in 0..3 {
-                let v = (px(x0, y0, c) * (1.0 - tx) + px(x0 + 1, y0, c) * tx) * (1.0 - ty)
-                    + (px(x0, y0 + 1, c) * (1.0 - tx) + px(x0 + 1, y0 + 1, c) * tx) * ty;
-                t.data[(c * h + y + top) * w + x + left] = v / 255.0;
+                let px = |row: usize, col: usize| raw[row + col * 3 + c] as f32;
+                let v = (px(r0, x0) * (1.0 - tx) + px(r0, x1) * tx) * (1.0 - ty)
+                    + (px(r1, x0) * (1.0 - tx) + px(r1, x1) * tx) * ty;
+                t.data[c * plane + out + x] = v / 255.0;
             }
         }
     }
@@ -217,6 +225,53 @@ mod tests {
         // Left pad is grey, the image is red.
         assert!((lb.input.data[0] - 114.0 / 255.0).abs() < 1e-6 || lb.pad.0 == 0.0);
         assert!((lb.input.data[(lb.pad.1 as usize) * 480 + lb.pad.0 as usize + 5] - 1.0).abs() < 1e-6);
+    }
+
+    /// The bilinear resize written per pixel, as it was first written (the definition the
+    /// row-wise one must reproduce exactly).
+    fn bilinear_per_pixel(image: &RgbImage, (nw, nh): (usize, usize), c: usize, x: usize, y: usize) -> f32 {
+        let (w0, h0) = (image.width() as f32, image.height() as f32);
+        let (sx, sy) = (w0 / nw as f32, h0 / nh as f32);
+        let px = |x: i64, y: i64| {
+            image
+                .get_pixel(x.clamp(0, w0 as i64 - 1) as u32, y.clamp(0, h0 as i64 - 1) as u32)
+                .0[c] as f32
+        };
+        let fy = ((y as f32 + 0.5) * sy - 0.5).max(0.0);
+        let (y0, ty) = (fy.floor() as i64, fy - fy.floor());
+        let fx = ((x as f32 + 0.5) * sx - 0.5).max(0.0);
+        let (x0, tx) = (fx.floor() as i64, fx - fx.floor());
+        let v = (px(x0, y0) * (1.0 - tx) + px(x0 + 1, y0) * tx) * (1.0 - ty)
+            + (px(x0, y0 + 1) * (1.0 - tx) + px(x0 + 1, y0 + 1) * tx) * ty;
+        v / 255.0
+    }
+
+    #[test]
+    fn the_letterbox_resize_equals_bilinear_per_pixel() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // Down- and up-scaling, odd sizes, a single row.
+        for (iw, ih, size) in [(640, 480, 320), (97, 61, 320), (300, 1, 64), (33, 47, 32)] {
+            let img = RgbImage::from_fn(iw, ih, |_, _| image::Rgb([rng.gen(), rng.gen(), rng.gen()]));
+            let lb = letterbox(&img, size, 32);
+            let (nw, nh) = (
+                (iw as f32 * lb.gain).round() as usize,
+                (ih as f32 * lb.gain).round() as usize,
+            );
+            let (left, top) = (lb.pad.0 as usize, lb.pad.1 as usize);
+            for c in 0..3 {
+                for y in 0..nh {
+                    for x in 0..nw {
+                        let got = lb.input.data[(c * lb.input.h + y + top) * lb.input.w + x + left];
+                        assert_eq!(
+                            got,
+                            bilinear_per_pixel(&img, (nw, nh), c, x, y),
+                            "{iw}x{ih} at ({x}, {y}, {c})"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

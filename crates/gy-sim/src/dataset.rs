@@ -20,8 +20,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Share of images in the validation split.
 pub const VAL_FRACTION: f64 = 0.1;
-/// Different worlds (scene x agent layout) the images are drawn from.
-const WORLDS: usize = 8;
+/// Different worlds (scene x agent layout, each with its own people, robots and clutter) the
+/// images are drawn from by default. More worlds give more distinct people; the shipped model
+/// was trained on a default (8-world) dataset.
+pub const DEFAULT_WORLDS: usize = 8;
 
 fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError> {
     let scene = if k.is_multiple_of(2) {
@@ -74,10 +76,12 @@ fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError
     Ok(w)
 }
 
-/// Write `images` images (and labels) to `out`; `progress` gets the number done.
+/// Write `images` images (and labels), drawn in turn from `worlds` worlds, to `out`;
+/// `progress` gets the number done.
 pub fn write_detection_dataset(
     seed: u64,
     images: usize,
+    worlds: usize,
     width: u32,
     height: u32,
     out: &Path,
@@ -86,7 +90,11 @@ pub fn write_detection_dataset(
     if images == 0 {
         return Err(SimError::Invalid("--images must be at least 1".into()));
     }
-    let worlds = (0..WORLDS)
+    if worlds == 0 {
+        return Err(SimError::Invalid("--worlds must be at least 1".into()));
+    }
+    let count = worlds;
+    let worlds = (0..count)
         .map(|k| world(k, seed, width, height))
         .collect::<Result<Vec<_>, _>>()?;
     for split in ["train", "val"] {
@@ -104,7 +112,7 @@ pub fn write_detection_dataset(
     let labels_total = AtomicUsize::new(0);
     (0..images).into_par_iter().try_for_each(|i| -> Result<(), SimError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
-        let w = &worlds[i % WORLDS];
+        let w = &worlds[i % count];
         let t = rng.gen_range(0.0..120.0);
         let (x0, x1, y0, y1) = w.scene.walk_area;
         let agents: Vec<Vec3> = {
@@ -172,7 +180,7 @@ pub fn write_detection_dataset(
     let root = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
     write_file(
         &out.join("data.yaml"),
-        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", root.display()),
+        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --worlds {count} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", root.display()),
     )?;
     Ok(labels_total.into_inner())
 }

@@ -181,6 +181,10 @@ pub enum SimCommand {
         /// Number of images (a tenth go to the validation split).
         #[arg(long)]
         images: usize,
+        /// Worlds the images are drawn from in turn (scene and agent layout alternate; each world
+        /// has its own people, robots and clutter): more worlds, more distinct people.
+        #[arg(long, default_value_t = gy_sim::DEFAULT_WORLDS)]
+        worlds: usize,
         /// Image size WIDTHxHEIGHT.
         #[arg(long, default_value = "640x480")]
         size: String,
@@ -325,6 +329,14 @@ pub enum BenchCommand {
         /// Also time every layer (median ms per layer over the runs; JSON key `layers`).
         #[arg(long)]
         layers: bool,
+        /// Trained weights (safetensors) instead of random ones: a trained network's
+        /// activations can cost differently (e.g. values near the float range's bottom).
+        #[arg(long, value_name = "FILE.safetensors")]
+        weights: Option<PathBuf>,
+        /// Time on this image, letterboxed to the input size as `gyslam detect` does, instead
+        /// of a synthetic pattern.
+        #[arg(long, value_name = "FILE")]
+        image: Option<PathBuf>,
         /// Print {"ms_median", "ms_p90"} as JSON.
         #[arg(long)]
         json: bool,

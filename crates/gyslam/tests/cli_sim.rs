@@ -139,6 +139,57 @@ fn detection_dataset_and_suite() {
 }
 
 #[test]
+fn more_worlds_draw_images_from_more_worlds_and_the_default_is_unchanged() {
+    let tmp = tempfile::tempdir().unwrap();
+    let make = |name: &str, worlds: Option<&str>| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "sim",
+            "detection-dataset",
+            "--seed",
+            "5",
+            "--images",
+            "3",
+            "--size",
+            "96x72",
+        ];
+        if let Some(w) = worlds {
+            args.extend(["--worlds", w]);
+        }
+        args.extend(["--out", out.to_str().unwrap()]);
+        let r = gyslam(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        out
+    };
+    let (default, eight, one) = (make("default", None), make("eight", Some("8")), make("one", Some("1")));
+    let image = |dir: &std::path::Path, name: &str| std::fs::read(dir.join(name)).unwrap();
+    for name in [
+        "images/val/000000.png",
+        "images/train/000001.png",
+        "images/train/000002.png",
+    ] {
+        assert_eq!(
+            image(&default, name),
+            image(&eight, name),
+            "{name}: the default is 8 worlds"
+        );
+    }
+    // Image 0 comes from world 0 in both; image 1 from world 1 (the plant factory) with 8
+    // worlds and from world 0 (the room) again with one.
+    assert_eq!(
+        image(&one, "images/val/000000.png"),
+        image(&eight, "images/val/000000.png")
+    );
+    assert_ne!(
+        image(&one, "images/train/000001.png"),
+        image(&eight, "images/train/000001.png")
+    );
+    assert!(std::fs::read_to_string(one.join("data.yaml"))
+        .unwrap()
+        .contains("--worlds 1"));
+}
+
+#[test]
 fn bad_options_exit_2() {
     let tmp = tempfile::tempdir().unwrap();
     let o = tmp.path().join("x");
@@ -151,6 +202,10 @@ fn bad_options_exit_2() {
         (
             vec!["sim", "detection-dataset", "--images", "0", "--out", o],
             "at least 1",
+        ),
+        (
+            vec!["sim", "detection-dataset", "--images", "2", "--worlds", "0", "--out", o],
+            "--worlds must be at least 1",
         ),
     ] {
         let r = gyslam(&args);

@@ -23,8 +23,19 @@ pub fn run(command: BenchCommand) -> Result<()> {
             runs,
             precision,
             layers,
+            weights,
+            image,
             json,
-        } => detect(&model, nc, &imgsz, (threads, runs), precision, layers, json),
+        } => detect(
+            &model,
+            nc,
+            &imgsz,
+            (threads, runs),
+            precision,
+            (weights.as_deref(), image.as_deref()),
+            layers,
+            json,
+        ),
     }
 }
 
@@ -38,6 +49,10 @@ struct DetectBench {
     threads: usize,
     runs: usize,
     precision: &'static str,
+    /// The weights timed: `random` or the file.
+    weights: String,
+    /// The image timed, or `synthetic`.
+    image: String,
     /// With `--layers`: each layer's median time.
     #[serde(skip_serializing_if = "Option::is_none")]
     layers: Option<Vec<LayerTime>>,
@@ -50,12 +65,14 @@ struct LayerTime {
     ms_median: f64,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn detect(
     model: &str,
     nc: Option<usize>,
     imgsz: &str,
     (threads, runs): (usize, usize),
     precision: Precision,
+    (weights, image): (Option<&std::path::Path>, Option<&std::path::Path>),
     layers: bool,
     json: bool,
 ) -> Result<()> {
@@ -72,17 +89,33 @@ fn detect(
     if threads == 0 || runs == 0 {
         return Err(BadInput("--threads and --runs must be at least 1".into()).into());
     }
-    let cfg = gy_detect::ModelConfig::load(model).map_err(|e| BadInput(e.to_string()))?;
-    let arch = gy_detect::Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
-    let mut net =
-        gy_detect::nn::Network::new(arch, &gy_detect::nn::RandomParams { seed: 0 }).map_err(|e| anyhow::anyhow!(e))?;
+    let mut net = match weights {
+        Some(path) => super::detect::network_with_defaults(Some(model), nc, Some(path))?.0,
+        None => {
+            let cfg = gy_detect::ModelConfig::load(model).map_err(|e| BadInput(e.to_string()))?;
+            let arch = gy_detect::Architecture::from_config(&cfg, nc).map_err(|e| BadInput(e.to_string()))?;
+            gy_detect::nn::Network::new(arch, &gy_detect::nn::RandomParams { seed: 0 })
+                .map_err(|e| anyhow::anyhow!(e))?
+        }
+    };
     super::detect::set_precision(&mut net, precision)?;
-    let input = gy_detect::nn::Tensor::from_vec(
-        3,
-        h,
-        w,
-        (0..3 * h * w).map(|i| ((i * 7919) % 255) as f32 / 255.0).collect(),
-    );
+    let input = match image {
+        // The detector's own letterbox to the longest side: a 640x480 frame at 320x320
+        // becomes 320x256, as in `gyslam run`.
+        Some(path) => {
+            let rgb = image::open(path)
+                .map_err(|e| BadInput(format!("{}: {e}", path.display())))?
+                .to_rgb8();
+            gy_detect::detector::letterbox(&rgb, w.max(h), 32).input
+        }
+        None => gy_detect::nn::Tensor::from_vec(
+            3,
+            h,
+            w,
+            (0..3 * h * w).map(|i| ((i * 7919) % 255) as f32 / 255.0).collect(),
+        ),
+    };
+    let (w, h) = (input.w, input.h);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     // Per layer, its time in each run (only with --layers: the clock reads are cheap, but the
     // whole-pass figures stay those of the plain pass).
@@ -130,6 +163,8 @@ fn detect(
         threads,
         runs,
         precision: super::detect::precision_name(precision),
+        weights: weights.map_or_else(|| "random".into(), |p| p.display().to_string()),
+        image: image.map_or_else(|| "synthetic".into(), |p| p.display().to_string()),
         layers: layer_times,
     };
     if json {

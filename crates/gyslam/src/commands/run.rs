@@ -92,7 +92,7 @@ struct Prepared {
     orb_ms: f64,
 }
 
-/// A frame decoded and its boxes found (the first pipeline stage).
+/// A frame decoded (the first pipeline stage) and its boxes found (the second).
 struct Loaded {
     index: usize,
     timestamp: f64,
@@ -103,28 +103,34 @@ struct Loaded {
     detect_ms: f64,
 }
 
-fn load_and_detect(sequence: &TumSequence, source: &BoxSource, index: usize) -> Loaded {
+/// Decode frame `index`'s images (a decoding error travels with the frame: it is skipped).
+fn load(sequence: &TumSequence, index: usize) -> Loaded {
     let start = Instant::now();
-    let timestamp = sequence.frames[index].timestamp;
     let frame = sequence.load_frame(index).map_err(|e| e.to_string());
-    let load_ms = ms(start);
-    let detect_start = Instant::now();
-    let (boxes, detection_error) = match &frame {
-        Ok(f) => match source.boxes(sequence, index, &f.rgb) {
-            Ok(b) => (b, None),
-            Err(e) => (Vec::new(), Some(e)),
-        },
-        Err(_) => (Vec::new(), None),
-    };
     Loaded {
         index,
-        timestamp,
+        timestamp: sequence.frames[index].timestamp,
         frame,
-        boxes,
-        detection_error,
-        load_ms,
-        detect_ms: ms(detect_start),
+        boxes: Vec::new(),
+        detection_error: None,
+        load_ms: ms(start),
+        detect_ms: 0.0,
     }
+}
+
+/// Find a decoded frame's dynamic boxes. Its own stage in the threaded pipeline: decoding the
+/// next frame then overlaps the detector instead of adding to it (on the 2-vCPU VM without
+/// AMX, decode + detect in one thread was the pipeline's slowest stage, docs/BENCHMARKS.md).
+fn detect(mut loaded: Loaded, sequence: &TumSequence, source: &BoxSource) -> Loaded {
+    let start = Instant::now();
+    if let Ok(f) = &loaded.frame {
+        match source.boxes(sequence, loaded.index, &f.rgb) {
+            Ok(b) => loaded.boxes = b,
+            Err(e) => loaded.detection_error = Some(e),
+        }
+    }
+    loaded.detect_ms = ms(start);
+    loaded
 }
 
 /// The second stage: the feature mask from the boxes, and ORB extraction.
@@ -424,14 +430,15 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     if args.sequential {
         for index in 0..count {
             let since = Instant::now();
-            let loaded = load_and_detect(&sequence, &source, index);
+            let loaded = detect(load(&sequence, index), &sequence, &source);
             let p = extract(loaded, &extractor, args.dynamic_filter, keep_rgb, &still_boxes);
             consume(p, since, &mut tracker, &mut poses);
         }
     } else {
-        // Three stages, each in its own thread: decode + detect, mask + ORB, track. The
-        // detector of frame i runs while frame i-1's features are extracted and frame i-2 is
-        // tracked; each stage waits only for what it needs.
+        // Four stages, each in its own thread: decode, detect, mask + ORB, track. The
+        // detector of frame i runs while frame i+1 is decoded, frame i-1's features are
+        // extracted and frame i-2 is tracked; each stage waits only for what it needs.
+        let (decoded_tx, decoded_rx) = mpsc::sync_channel::<Loaded>(PREFETCH);
         let (loaded_tx, loaded_rx) = mpsc::sync_channel::<Loaded>(PREFETCH);
         let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
         std::thread::scope(|scope| {
@@ -439,8 +446,15 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             let still_boxes = &still_boxes;
             scope.spawn(move || {
                 for index in 0..count {
-                    if loaded_tx.send(load_and_detect(sequence, source, index)).is_err() {
+                    if decoded_tx.send(load(sequence, index)).is_err() {
                         break; // the next stage stopped
+                    }
+                }
+            });
+            scope.spawn(move || {
+                for decoded in decoded_rx {
+                    if loaded_tx.send(detect(decoded, sequence, source)).is_err() {
+                        break;
                     }
                 }
             });
