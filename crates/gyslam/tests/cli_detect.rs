@@ -216,3 +216,43 @@ fn bench_detect_reports_its_precision() {
         assert!(String::from_utf8_lossy(&bf16.stderr).contains("AMX"));
     }
 }
+
+/// `bench detect --weights --image` times the shipped (trained) network on a letterboxed image
+/// and says so; a missing image is bad input naming it.
+#[test]
+fn bench_detect_times_trained_weights_on_an_image() {
+    let tmp = tempfile::tempdir().unwrap();
+    let img = tmp.path().join("frame.png");
+    image::RgbImage::from_fn(160, 120, |x, y| image::Rgb([(x * 3) as u8, (y * 2) as u8, 90]))
+        .save(&img)
+        .unwrap();
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/gy-sim.safetensors");
+    let bench = |image: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_gyslam"))
+            .args([
+                "bench",
+                "detect",
+                "--imgsz",
+                "64x64",
+                "--runs",
+                "1",
+                "--json",
+                "--weights",
+                weights,
+            ])
+            .arg("--image")
+            .arg(image)
+            .output()
+            .unwrap()
+    };
+    let out = bench(&img);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // 160x120 letterboxed to a longest side of 64: 64x48, padded to 64 (multiples of 32).
+    assert_eq!((j["width"].as_u64(), j["height"].as_u64()), (Some(64), Some(64)));
+    assert!(j["weights"].as_str().unwrap().ends_with("gy-sim.safetensors"), "{j}");
+    assert!(j["image"].as_str().unwrap().ends_with("frame.png"), "{j}");
+    let missing = bench(&tmp.path().join("none.png"));
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("none.png"));
+}
