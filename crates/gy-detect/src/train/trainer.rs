@@ -184,6 +184,37 @@ impl Trainer {
         Network::new(self.model.arch.clone(), &self.ema.model)
     }
 
+    fn batch_of(&self, samples: &[Sample], epoch: usize, indices: &[usize]) -> (Batch, Vec<Target>) {
+        let s = self.cfg.imgsz;
+        let augmented: Vec<_> = indices
+            .par_iter()
+            .map(|&i| train_sample(samples, i, s, &self.cfg.hyp, &mut sample_rng(self.cfg.seed, epoch, i)))
+            .collect();
+        let mut batch = Batch::zeros(indices.len(), 3, s, s);
+        let plane = s * s;
+        let mut targets = Vec::new();
+        for (k, a) in augmented.iter().enumerate() {
+            let dst = &mut batch.data[k * 3 * plane..][..3 * plane];
+            for (p, px) in a.image.pixels().enumerate() {
+                for c in 0..3 {
+                    dst[c * plane + p] = px[c] as f32 / 255.0;
+                }
+            }
+            for o in &a.objects {
+                let [x1, y1, x2, y2] = o.bbox;
+                targets.push(Target {
+                    image: k,
+                    class: o.class,
+                    cx: ((x1 + x2) / 2.0 / s as f32) as f64,
+                    cy: ((y1 + y2) / 2.0 / s as f32) as f64,
+                    w: ((x2 - x1) / s as f32) as f64,
+                    h: ((y2 - y1) / s as f32) as f64,
+                });
+            }
+        }
+        (batch, targets)
+    }
+
     /// One batch: forward, loss, backward (gradients accumulate in the model's parameters).
     fn train_batch(&mut self, batch: Batch, targets: &[Target]) -> LossValue {
         let mut g = Graph::new(true);
@@ -235,23 +266,12 @@ impl Trainer {
             let batches: Vec<&[usize]> = order.chunks(bs).collect();
             let mut sums = [0.0f64; 3];
             let mut last_lr = [0.0; 3];
-            let recipe = BatchRecipe {
-                imgsz: self.cfg.imgsz,
-                seed: self.cfg.seed,
-                hyp: self.cfg.hyp,
-            };
-            let prepare = |b: usize| batches.get(b).map(|idx| prepare_batch(train, recipe, epoch, idx));
-            let mut next = prepare(0);
             for (bi, idx) in batches.iter().enumerate() {
                 let ni = self.counters.ni;
                 let step = self.schedule.at(ni, epoch);
                 last_lr = step.lr;
-                let (batch, targets) = next.take().expect("each batch is prepared before its step");
-                // The next batch's images are decoded and augmented beside this step: the step
-                // leaves a core idle in its serial stretches (a 2-core VM ran training at
-                // ~1.2-1.4 cores busy with the two in turn, docs/BENCHMARKS.md).
-                let (loss, upcoming) = rayon::join(|| self.train_batch(batch, &targets), || prepare(bi + 1));
-                next = upcoming;
+                let (batch, targets) = self.batch_of(train, epoch, idx);
+                let loss = self.train_batch(batch, &targets);
                 if ni as i64 - self.counters.last_opt_step >= step.accumulate as i64 {
                     self.clip_gradients();
                     self.sgd.step(&mut self.model.params, &step);
@@ -449,46 +469,4 @@ impl Trainer {
         }
         Ok(())
     }
-}
-
-/// What a batch is made from: the training size, the run's seed and the augmentation.
-#[derive(Clone, Copy)]
-struct BatchRecipe {
-    imgsz: usize,
-    seed: u64,
-    hyp: Hyp,
-}
-
-/// Decode and augment the images `indices` of epoch `epoch` into a batch and its targets. A
-/// pure function of its arguments (each sample's randomness is seeded by the run's seed, the
-/// epoch and its index), so preparing it ahead, beside the previous step, changes nothing.
-fn prepare_batch(samples: &[Sample], recipe: BatchRecipe, epoch: usize, indices: &[usize]) -> (Batch, Vec<Target>) {
-    let s = recipe.imgsz;
-    let augmented: Vec<_> = indices
-        .par_iter()
-        .map(|&i| train_sample(samples, i, s, &recipe.hyp, &mut sample_rng(recipe.seed, epoch, i)))
-        .collect();
-    let mut batch = Batch::zeros(indices.len(), 3, s, s);
-    let plane = s * s;
-    let mut targets = Vec::new();
-    for (k, a) in augmented.iter().enumerate() {
-        let dst = &mut batch.data[k * 3 * plane..][..3 * plane];
-        for (p, px) in a.image.pixels().enumerate() {
-            for c in 0..3 {
-                dst[c * plane + p] = px[c] as f32 / 255.0;
-            }
-        }
-        for o in &a.objects {
-            let [x1, y1, x2, y2] = o.bbox;
-            targets.push(Target {
-                image: k,
-                class: o.class,
-                cx: ((x1 + x2) / 2.0 / s as f32) as f64,
-                cy: ((y1 + y2) / 2.0 / s as f32) as f64,
-                w: ((x2 - x1) / s as f32) as f64,
-                h: ((y2 - y1) / s as f32) as f64,
-            });
-        }
-    }
-    (batch, targets)
 }
