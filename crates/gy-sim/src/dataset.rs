@@ -93,8 +93,10 @@ pub fn write_detection_dataset(
     if worlds == 0 {
         return Err(SimError::Invalid("--worlds must be at least 1".into()));
     }
-    let count = worlds;
-    let worlds = (0..count)
+    // Built in parallel: each takes ~0.65 s on one core (its scene, textures and agents), which
+    // with 64 worlds was most of a small dataset's time. Each is seeded by its index alone.
+    let built = (0..worlds)
+        .into_par_iter()
         .map(|k| world(k, seed, width, height))
         .collect::<Result<Vec<_>, _>>()?;
     for split in ["train", "val"] {
@@ -112,7 +114,7 @@ pub fn write_detection_dataset(
     let labels_total = AtomicUsize::new(0);
     (0..images).into_par_iter().try_for_each(|i| -> Result<(), SimError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
-        let w = &worlds[i % count];
+        let w = &built[i % worlds];
         let t = rng.gen_range(0.0..120.0);
         let (x0, x1, y0, y1) = w.scene.walk_area;
         let agents: Vec<Vec3> = {
@@ -180,7 +182,7 @@ pub fn write_detection_dataset(
     let root = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
     write_file(
         &out.join("data.yaml"),
-        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --worlds {count} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", root.display()),
+        format!("# gyslam sim detection-dataset --seed {seed} --images {images} --worlds {worlds} --size {width}x{height}\npath: {}\ntrain: images/train\nval: images/val\nnc: 3\nnames: [{names}]\n", root.display()),
     )?;
     Ok(labels_total.into_inner())
 }

@@ -333,8 +333,8 @@ pub enum BenchCommand {
         /// activations can cost differently (e.g. values near the float range's bottom).
         #[arg(long, value_name = "FILE.safetensors")]
         weights: Option<PathBuf>,
-        /// Time on this image, letterboxed to the input size as `gyslam detect` does, instead
-        /// of a synthetic pattern.
+        /// Time on this image instead of a synthetic pattern, letterboxed as `gyslam detect`
+        /// does to the longest side of --imgsz (a 640x480 frame at 320x320 becomes 320x256).
         #[arg(long, value_name = "FILE")]
         image: Option<PathBuf>,
         /// Print {"ms_median", "ms_p90"} as JSON.
