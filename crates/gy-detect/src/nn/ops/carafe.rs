@@ -19,37 +19,93 @@ pub fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) ->
     let (h2, w2) = (x.h * scale, x.w * scale);
     let mut out = Tensor::zeros(x.c, h2, w2);
     #[cfg(target_arch = "x86_64")]
-    if super::avx512_allowed() {
-        let len = avx512::lines_len((x.h, x.w), scale, k_up);
-        let block = avx512::CHANNELS;
-        out.data.par_chunks_mut(block * h2 * w2).enumerate().for_each_init(
-            || vec![0.0f32; block * len],
-            |lines, (b, dst)| {
-                let channels = dst.len() / (h2 * w2);
-                let src = &x.data[b * block * x.h * x.w..][..channels * x.h * x.w];
-                // SAFETY: the CPU has AVX-512F (checked just above).
-                unsafe {
-                    if channels == block {
-                        avx512::reassemble::<{ avx512::CHANNELS }>(src, (x.h, x.w), &weights, (scale, k_up), dst, lines)
-                    } else {
-                        for ((s, d), l) in src
-                            .chunks_exact(x.h * x.w)
-                            .zip(dst.chunks_exact_mut(h2 * w2))
-                            .zip(lines.chunks_exact_mut(len))
-                        {
-                            avx512::reassemble::<1>(s, (x.h, x.w), &weights, (scale, k_up), d, l)
+    {
+        type Block = unsafe fn(&[f32], (usize, usize), &[f32], (usize, usize), &mut [f32], &mut [f32]);
+        // The register kernels, for blocks of CHANNELS channels and for single ones.
+        let kernels: Option<(Block, Block)> = if super::avx512_allowed() {
+            Some((avx512::reassemble::<CHANNELS>, avx512::reassemble::<1>))
+        } else if super::avx2_allowed() {
+            Some((avx2::reassemble::<CHANNELS>, avx2::reassemble::<1>))
+        } else {
+            None
+        };
+        if let Some((block_of, single)) = kernels {
+            let len = lines_len((x.h, x.w), scale, k_up);
+            out.data.par_chunks_mut(CHANNELS * h2 * w2).enumerate().for_each_init(
+                || vec![0.0f32; CHANNELS * len],
+                |lines, (b, dst)| {
+                    let channels = dst.len() / (h2 * w2);
+                    let src = &x.data[b * CHANNELS * x.h * x.w..][..channels * x.h * x.w];
+                    // SAFETY: the CPU has the kernels' instructions (checked just above).
+                    unsafe {
+                        if channels == CHANNELS {
+                            block_of(src, (x.h, x.w), &weights, (scale, k_up), dst, lines)
+                        } else {
+                            for ((s, d), l) in src
+                                .chunks_exact(x.h * x.w)
+                                .zip(dst.chunks_exact_mut(h2 * w2))
+                                .zip(lines.chunks_exact_mut(len))
+                            {
+                                single(s, (x.h, x.w), &weights, (scale, k_up), d, l)
+                            }
                         }
                     }
-                }
-            },
-        );
-        return out;
+                },
+            );
+            return out;
+        }
     }
     out.data
         .par_chunks_mut(h2 * w2)
         .enumerate()
         .for_each(|(c, dst)| fast_path::<Reassemble, _>((x.plane(c), (x.h, x.w), &weights, scale, k_up, dst)));
     out
+}
+
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+/// Values of a channel's up-sampled lines: `h + 2r` input rows (r = k_up / 2, zero rows
+/// above and below), each up-sampled to `w * scale` columns with `scale * r` zeros on
+/// either side.
+fn lines_len((h, w): (usize, usize), scale: usize, k_up: usize) -> usize {
+    let r = k_up / 2;
+    (h + 2 * r) * (w * scale + 2 * scale * r)
+}
+
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+/// Channels reassembled together: each tap's weights are loaded once for all of them.
+const CHANNELS: usize = 4;
+
+/// Check a block's buffers and fill its lines: `lines[c][(y + r) * lw + pad + j]` is channel
+/// c's input row y up-sampled to output column j (`r = k_up / 2`, `pad = scale * r`). Returns
+/// the taps, the line width `lw` and a channel's `lines_len`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn fill_lines<const C: usize>(
+    src: &[f32],
+    (h, w): (usize, usize),
+    weights: &[f32],
+    (scale, k_up): (usize, usize),
+    dst: &[f32],
+    lines: &mut [f32],
+) -> (usize, usize, usize) {
+    let (taps, r) = (k_up * k_up, k_up / 2);
+    let (w2, pad) = (w * scale, scale * r);
+    let lw = w2 + 2 * pad;
+    let len = lines_len((h, w), scale, k_up);
+    let plane = h * w;
+    assert_eq!(lines.len(), C * len, "the lines buffers");
+    assert_eq!(src.len(), C * plane, "C input planes");
+    assert_eq!(dst.len(), C * h * scale * w2, "C output planes");
+    assert_eq!(weights.len(), h * scale * taps * w2, "the tap weights");
+    for (c, lines) in lines.chunks_exact_mut(len).enumerate() {
+        for (y, row) in src[c * plane..(c + 1) * plane].chunks_exact(w).enumerate() {
+            let line = &mut lines[(y + r) * lw + pad..][..w2];
+            for (d, &v) in line.chunks_exact_mut(scale).zip(row) {
+                d.fill(v);
+            }
+        }
+    }
+    (taps, lw, len)
 }
 
 /// The reassembly with the sums of all taps held in registers: per output row and block of
@@ -60,16 +116,7 @@ pub fn carafe(x: &Tensor, comp: &Conv, enc: &Conv, scale: usize, k_up: usize) ->
 mod avx512 {
     use std::arch::x86_64::*;
 
-    /// Values of a channel's up-sampled lines: `h + 2r` input rows (r = k_up / 2, zero rows
-    /// above and below), each up-sampled to `w * scale` columns with `scale * r` zeros on
-    /// either side.
-    pub(super) fn lines_len((h, w): (usize, usize), scale: usize, k_up: usize) -> usize {
-        let r = k_up / 2;
-        (h + 2 * r) * (w * scale + 2 * scale * r)
-    }
-
-    /// Channels reassembled together: each tap's weights are loaded once for all of them.
-    pub(super) const CHANNELS: usize = 4;
+    use super::fill_lines;
 
     /// `C` channels (planes back to back in `src` and `dst`), as `super::reassemble`; `lines`
     /// is a zeroed buffer of `C * lines_len` values that earlier blocks may have used (they
@@ -86,25 +133,9 @@ mod avx512 {
         dst: &mut [f32],
         lines: &mut [f32],
     ) {
-        let (taps, r) = (k_up * k_up, k_up / 2);
-        let (w2, pad) = (w * scale, scale * r);
-        let lw = w2 + 2 * pad;
-        let len = lines_len((h, w), scale, k_up);
-        let (plane, out_plane) = (h * w, h * scale * w2);
-        assert_eq!(lines.len(), C * len, "the lines buffers");
-        assert_eq!(src.len(), C * plane, "C input planes");
-        assert_eq!(dst.len(), C * out_plane, "C output planes");
-        assert_eq!(weights.len(), h * scale * taps * w2, "the tap weights");
-        // `lines[c][(y + r) * lw + pad + j]` is channel c's input row y up-sampled to output
-        // column j.
-        for (c, lines) in lines.chunks_exact_mut(len).enumerate() {
-            for (y, row) in src[c * plane..(c + 1) * plane].chunks_exact(w).enumerate() {
-                let line = &mut lines[(y + r) * lw + pad..][..w2];
-                for (d, &v) in line.chunks_exact_mut(scale).zip(row) {
-                    d.fill(v);
-                }
-            }
-        }
+        let (taps, lw, len) = fill_lines::<C>(src, (h, w), weights, (scale, k_up), dst, lines);
+        let w2 = w * scale;
+        let out_plane = h * scale * w2;
         for i in 0..h * scale {
             let wrows = &weights[i * taps * w2..(i + 1) * taps * w2];
             let mut j0 = 0;
@@ -142,6 +173,80 @@ mod avx512 {
                     for v in 0..vectors {
                         // SAFETY: the mask covers the outputs of vector v among the `n`.
                         unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(16 * v), masks[v], acc[v]) };
+                    }
+                }
+                j0 += n;
+            }
+        }
+    }
+}
+
+/// The same in AVX2 registers: 16 columns (two vectors) of four channels, 8 accumulators.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::fill_lines;
+
+    /// As the AVX-512 `reassemble`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn reassemble<const C: usize>(
+        src: &[f32],
+        (h, w): (usize, usize),
+        weights: &[f32],
+        (scale, k_up): (usize, usize),
+        dst: &mut [f32],
+        lines: &mut [f32],
+    ) {
+        let (taps, lw, len) = fill_lines::<C>(src, (h, w), weights, (scale, k_up), dst, lines);
+        let w2 = w * scale;
+        let out_plane = h * scale * w2;
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        for i in 0..h * scale {
+            let wrows = &weights[i * taps * w2..(i + 1) * taps * w2];
+            let mut j0 = 0;
+            while j0 < w2 {
+                let n = (w2 - j0).min(16);
+                let masks: [__m256i; 2] = std::array::from_fn(|v| {
+                    _mm256_cmpgt_epi32(_mm256_set1_epi32(n.saturating_sub(8 * v) as i32), lanes)
+                });
+                let vectors = n.div_ceil(8);
+                let mut acc = [[_mm256_setzero_ps(); 2]; C];
+                for ky in 0..k_up {
+                    // Line i / scale + ky of the padded buffers (see the AVX-512 kernel).
+                    let row = (i / scale + ky) * lw;
+                    for kx in 0..k_up {
+                        let at = row + kx * scale + j0;
+                        let wts = &wrows[(ky * k_up + kx) * w2 + j0..][..n];
+                        for v in 0..vectors {
+                            // SAFETY: the masks cover the `n` values of `wts` and of each
+                            // channel's line from `at` (inside its buffer: at + n <= len).
+                            unsafe {
+                                let wt = _mm256_maskload_ps(wts.as_ptr().add(8 * v), masks[v]);
+                                for (c, acc) in acc.iter_mut().enumerate() {
+                                    let line = &lines[c * len + at..c * len + at + n];
+                                    let x = _mm256_maskload_ps(line.as_ptr().add(8 * v), masks[v]);
+                                    acc[v] = _mm256_fmadd_ps(wt, x, acc[v]);
+                                }
+                            }
+                        }
+                    }
+                }
+                for (c, acc) in acc.iter().enumerate() {
+                    let out = &mut dst[c * out_plane + i * w2 + j0..][..n];
+                    for v in 0..vectors {
+                        // SAFETY: the whole vector or the mask lies among the `n` outputs;
+                        // masked stores only at the edge (they are slow on AMD's cores).
+                        unsafe {
+                            if n >= 8 * (v + 1) {
+                                _mm256_storeu_ps(out.as_mut_ptr().add(8 * v), acc[v]);
+                            } else {
+                                _mm256_maskstore_ps(out.as_mut_ptr().add(8 * v), masks[v], acc[v]);
+                            }
+                        }
                     }
                 }
                 j0 += n;
@@ -249,6 +354,7 @@ fn reassemble((src, (h, w), weights, scale, k_up, dst): ReassembleArgs) {
 #[cfg(test)]
 mod tests {
     use super::super::conv::tests::{max_error, random_conv};
+    use super::super::{with_simd_cap, Simd};
     use super::*;
 
     /// CARAFE as written in the paper's reference code: per output pixel, softmax over the
@@ -286,12 +392,20 @@ mod tests {
 
     #[test]
     fn reassembly_equals_the_definition() {
-        for (h, w, s, k_up) in [(5, 7, 2, 5), (1, 1, 2, 5), (4, 3, 2, 3), (3, 4, 3, 3)] {
+        for (h, w, s, k_up) in [(5, 7, 2, 5), (1, 1, 2, 5), (4, 3, 2, 3), (3, 4, 3, 3), (4, 13, 2, 5)] {
             let (comp, mut rnd) = random_conv((6, 4, 1, 1, 0, 1), 7);
             let (enc, _) = random_conv((4, s * s * k_up * k_up, 3, 1, 1, 1), 8);
             let x = Tensor::from_vec(6, h, w, (0..6 * h * w).map(|_| rnd()).collect());
-            let err = max_error(&carafe(&x, &comp, &enc, s, k_up), &naive(&x, &comp, &enc, s, k_up));
-            assert!(err < 1e-5, "{h}x{w} s{s} k{k_up}: {err}");
+            let want = naive(&x, &comp, &enc, s, k_up);
+            // Every kernel the CPU has, and the portable one. (Six channels: a block of four
+            // and two single ones.)
+            // On one thread: the cap holds for the calling thread only.
+            let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+            for cap in [Simd::Avx512, Simd::Avx2, Simd::Portable] {
+                let out = one.install(|| with_simd_cap(cap, || carafe(&x, &comp, &enc, s, k_up)));
+                let err = max_error(&out, &want);
+                assert!(err < 1e-5, "{cap:?} {h}x{w} s{s} k{k_up}: {err}");
+            }
         }
     }
 }

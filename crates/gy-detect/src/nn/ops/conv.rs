@@ -209,6 +209,7 @@ pub(super) fn valid_columns(off: isize, s: usize, w: usize, wo: usize) -> (usize
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
+    use crate::nn::ops::{with_simd_cap, Simd};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -288,8 +289,12 @@ pub(super) mod tests {
                     continue;
                 }
                 let x = Tensor::from_vec(conv.c1, h, w, (0..conv.c1 * h * w).map(|_| rnd()).collect());
-                let err = max_error(&conv.forward(&x), &naive(&x, &conv));
-                assert!(err < 1e-5, "{shape:?} on {h}x{w}: {err}");
+                let want = naive(&x, &conv);
+                // Every kernel the CPU has (a cap above it runs the widest it has).
+                for cap in [Simd::Avx512, Simd::Avx2] {
+                    let err = max_error(&with_simd_cap(cap, || conv.forward(&x)), &want);
+                    assert!(err < 1e-5, "{cap:?} {shape:?} on {h}x{w}: {err}");
+                }
             }
         }
     }
@@ -307,8 +312,11 @@ pub(super) mod tests {
         {
             let (conv, mut rnd) = random_conv(shape, 70 + i as u64);
             let x = Tensor::from_vec(conv.c1, 21, 37, (0..conv.c1 * 21 * 37).map(|_| rnd()).collect());
-            let out = crate::nn::ops::without_avx512(|| conv.forward(&x));
-            assert!(max_error(&out, &naive(&x, &conv)) < 1e-5, "{shape:?}");
+            // The AVX2 kernels (where the CPU has AVX2) and the portable code.
+            for cap in [Simd::Avx2, Simd::Portable] {
+                let out = with_simd_cap(cap, || conv.forward(&x));
+                assert!(max_error(&out, &naive(&x, &conv)) < 1e-5, "{cap:?} {shape:?}");
+            }
         }
     }
 

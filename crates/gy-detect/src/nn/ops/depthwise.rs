@@ -151,6 +151,25 @@ fn channel<const B: usize>((conv, src, (h, w), weights, bias, (dst, padded), (ho
         }
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if super::avx2_allowed() {
+        let mut oy = 0;
+        while oy < ho {
+            let r = ROWS.min(ho - oy);
+            let rows = &mut dst[oy * wo..(oy + r) * wo];
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            unsafe {
+                match (wo > 8, r) {
+                    (false, ROWS) => avx2::rows::<1, ROWS>(&block, oy, rows),
+                    (true, ROWS) => avx2::rows::<2, ROWS>(&block, oy, rows),
+                    (false, _) => avx2::rows::<1, 1>(&block, oy, &mut rows[..wo]),
+                    (true, _) => avx2::rows::<2, 1>(&block, oy, &mut rows[..wo]),
+                }
+            }
+            oy += if r == ROWS { ROWS } else { 1 };
+        }
+        return;
+    }
     let mut oy = 0;
     while oy + ROWS <= ho {
         block.rows::<B, ROWS>(oy, &mut dst[oy * wo..(oy + ROWS) * wo]);
@@ -265,6 +284,73 @@ mod avx512 {
                     let a = if block.act == Act::Silu { silu16(a) } else { a };
                     // SAFETY: the mask covers the part of `out`'s n values in vector v.
                     unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(16 * v), masks[v], a) };
+                }
+            }
+            ox += n;
+        }
+    }
+}
+
+/// The kernel in AVX2 registers: 16 columns (two vectors) of four output rows in 8 of the 16
+/// registers. The portable version's 32- and 64-column blocks do not fit in 16 registers, and
+/// compiled for AVX2 it spilled its accumulators (8-10% of a GY pass on a Zen 3 core).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::super::gemm::avx2::silu8;
+    use super::super::Act;
+    use super::Block;
+
+    /// Output rows `[oy, oy + R)` into `dst`, `8 V` columns at a time.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn rows<const V: usize, const R: usize>(block: &Block, oy: usize, dst: &mut [f32]) {
+        let (k, s, wo) = (block.k, block.s, block.wo);
+        assert!(dst.len() >= R * wo);
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let mut ox = 0;
+        while ox < wo {
+            let n = (8 * V).min(wo - ox);
+            let masks: [__m256i; V] =
+                std::array::from_fn(|v| _mm256_cmpgt_epi32(_mm256_set1_epi32(n.saturating_sub(8 * v) as i32), lanes));
+            let mut acc = [[_mm256_set1_ps(block.bias); V]; R];
+            for row in oy * s..(oy + R - 1) * s + k {
+                for kx in 0..k {
+                    let start = (row * s + kx % s) * block.phase_len + kx / s + ox;
+                    // Whole vectors: past the row's end they read the next row or the
+                    // buffer's spare block, which feed only lanes that are not stored.
+                    assert!(start + 8 * V <= block.padded.len());
+                    // SAFETY: 8 V values from `start`, inside `padded` (asserted).
+                    let v: [__m256; V] =
+                        std::array::from_fn(|v| unsafe { _mm256_loadu_ps(block.padded.as_ptr().add(start + 8 * v)) });
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        // This padded row is tap row `ky` of output row oy + r, if any.
+                        let Some(ky) = row.checked_sub((oy + r) * s).filter(|&ky| ky < k) else {
+                            continue;
+                        };
+                        let wt = _mm256_set1_ps(block.weights[ky * k + kx]);
+                        for (a, &x) in acc.iter_mut().zip(&v) {
+                            *a = _mm256_fmadd_ps(wt, x, *a);
+                        }
+                    }
+                }
+            }
+            for (r, acc) in acc.iter().enumerate() {
+                let out = &mut dst[r * wo + ox..r * wo + ox + n];
+                for (v, &a) in acc.iter().enumerate() {
+                    let a = if block.act == Act::Silu { silu8(a) } else { a };
+                    // SAFETY: the whole vector or the mask lies inside `out`'s n values;
+                    // masked stores only at the edge (they are slow on AMD's cores).
+                    unsafe {
+                        if n == 8 * V {
+                            _mm256_storeu_ps(out.as_mut_ptr().add(8 * v), a);
+                        } else {
+                            _mm256_maskstore_ps(out.as_mut_ptr().add(8 * v), masks[v], a);
+                        }
+                    }
                 }
             }
             ox += n;

@@ -17,31 +17,60 @@ pub use carafe::carafe;
 pub use conv::{Conv, ConvShape};
 pub use pool::{maxpool_same, upsample_nearest};
 
+/// The widest vector instructions the kernels may use: hand-written AVX-512 and AVX2 + FMA
+/// kernels, or the portable code (compiled for AVX2 where the CPU has it, by [`fast_path`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum Simd {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
 #[cfg(test)]
 thread_local! {
-    /// Tests turn the AVX-512 kernels off to check the portable ones on this machine too.
-    static BASELINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// Tests cap the kernels' level to check the narrower ones on this machine too.
+    static SIMD_CAP: std::cell::Cell<Simd> = const { std::cell::Cell::new(Simd::Avx512) };
+}
+
+/// What this CPU offers (detected at run time; in tests, capped for the calling thread).
+#[inline]
+pub(crate) fn simd() -> Simd {
+    #[cfg(target_arch = "x86_64")]
+    let found = if std::arch::is_x86_feature_detected!("avx512f") {
+        Simd::Avx512
+    } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        Simd::Avx2
+    } else {
+        Simd::Portable
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let found = Simd::Portable;
+    #[cfg(test)]
+    let found = found.min(SIMD_CAP.with(|c| c.get()));
+    found
 }
 
 /// Whether the AVX-512 kernels may run: the CPU has AVX-512F (and, in tests, they are not
 /// switched off for the calling thread).
-#[cfg(target_arch = "x86_64")]
 #[inline]
 pub(crate) fn avx512_allowed() -> bool {
-    #[cfg(test)]
-    if BASELINE_ONLY.with(|b| b.get()) {
-        return false;
-    }
-    std::arch::is_x86_feature_detected!("avx512f")
+    simd() == Simd::Avx512
 }
 
-/// Run `f` with the AVX-512 kernels switched off on this thread (the rayon pool's threads are
-/// not affected: use it with single-threaded work).
+/// Whether the hand-written AVX2 + FMA kernels may run (they are used only where AVX-512 is
+/// not: on AMD Zen 1-3 and Intel client cores, say).
+#[inline]
+pub(crate) fn avx2_allowed() -> bool {
+    simd() == Simd::Avx2
+}
+
+/// Run `f` with the kernels capped at `cap` on this thread (the rayon pool's threads are not
+/// affected: use it with single-threaded work).
 #[cfg(test)]
-pub(crate) fn without_avx512<R>(f: impl FnOnce() -> R) -> R {
-    BASELINE_ONLY.with(|b| b.set(true));
+pub(crate) fn with_simd_cap<R>(cap: Simd, f: impl FnOnce() -> R) -> R {
+    let before = SIMD_CAP.with(|c| c.replace(cap));
     let r = f();
-    BASELINE_ONLY.with(|b| b.set(false));
+    SIMD_CAP.with(|c| c.set(before));
     r
 }
 
@@ -69,13 +98,12 @@ pub(crate) fn fast_path<K: Kernel<A>, A>(args: A) -> K::Output {
         unsafe fn wide<K: Kernel<A>, A>(args: A) -> K::Output {
             K::run(args)
         }
-        if avx512_allowed() {
-            // SAFETY: the CPU supports AVX-512F (checked just above), which implies AVX2 + FMA.
-            return unsafe { widest::<K, A>(args) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            return unsafe { wide::<K, A>(args) };
+        match simd() {
+            // SAFETY: the CPU supports AVX-512F, which implies AVX2 + FMA.
+            Simd::Avx512 => return unsafe { widest::<K, A>(args) },
+            // SAFETY: the CPU supports AVX2 and FMA.
+            Simd::Avx2 => return unsafe { wide::<K, A>(args) },
+            Simd::Portable => {}
         }
     }
     K::run(args)
