@@ -117,6 +117,16 @@ impl Tap {
     }
 }
 
+/// A run of a column block of the im2col matrix along one output row: block columns
+/// `[j, j + len)` are output pixels `(oy, ox..ox + len)`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Run {
+    pub j: usize,
+    pub oy: usize,
+    pub ox: usize,
+    pub len: usize,
+}
+
 impl Pixels<'_> {
     /// The taps of every im2col row (`k` of them), for [`Pixels::fill`] and the bf16 gather;
     /// none for `Rows`. Made once per product: a tap costs several integer divisions, and
@@ -138,8 +148,28 @@ impl Pixels<'_> {
         }
     }
 
+    /// The runs of columns `[n0, n0 + cols)` of `B` along output rows, for [`Pixels::fill`]
+    /// (none for `Rows`): (column in the block, output row, first output column, length). The
+    /// same for every row of `B`, so made once per column block.
+    pub(super) fn runs(&self, (n0, cols): (usize, usize)) -> Vec<Run> {
+        let Pixels::Patches { first, wo, .. } = *self else {
+            return Vec::new();
+        };
+        let mut runs = Vec::with_capacity(cols / wo.max(1) + 2);
+        let (mut oy, mut ox) = ((first + n0) / wo, (first + n0) % wo);
+        let mut j = 0;
+        while j < cols {
+            let run = (wo - ox).min(cols - j);
+            runs.push(Run { j, oy, ox, len: run });
+            j += run;
+            (oy, ox) = (oy + 1, 0);
+        }
+        runs
+    }
+
     /// Write rows `[k0, k0 + kc)`, columns `[n0, n0 + cols)` of `B` to `dst` (row stride `ld`;
-    /// columns `cols..ld` of each row are zeroed when `ld > cols`). `taps`: [`Pixels::taps`].
+    /// columns `cols..ld` of each row are zeroed when `ld > cols`). `taps`: [`Pixels::taps`];
+    /// `runs`: [`Pixels::runs`] of the same columns.
     ///
     /// # Safety
     /// For `Rows`, the rows and columns read must be valid memory.
@@ -149,7 +179,7 @@ impl Pixels<'_> {
     #[inline(always)]
     pub(super) unsafe fn fill(
         &self,
-        taps: &[Tap],
+        (taps, runs): (&[Tap], &[Run]),
         (k0, kc): (usize, usize),
         (n0, cols): (usize, usize),
         dst: &mut [f32],
@@ -166,27 +196,15 @@ impl Pixels<'_> {
                     row[cols..].fill(0.0);
                 }
             }
-            Pixels::Patches {
-                x, first, s, wo, split, ..
-            } => {
+            Pixels::Patches { x, s, split, .. } => {
                 // Stride 1 reads the same with or without the split (its identity).
                 assert!(split || s == 1, "the fp32 gather reads column-phase-split rows");
-                // The block's columns, one run per output row it touches: (column in the
-                // block, output row, first output column, length). The same for every row of B.
-                let mut runs = Vec::with_capacity(cols / wo.max(1) + 2);
-                let (mut oy, mut ox) = ((first + n0) / wo, (first + n0) % wo);
-                let mut j = 0;
-                while j < cols {
-                    let run = (wo - ox).min(cols - j);
-                    runs.push((j, oy, ox, run));
-                    j += run;
-                    (oy, ox) = (oy + 1, 0);
-                }
+                debug_assert_eq!(runs.iter().map(|r| r.len).sum::<usize>(), cols, "runs of these columns");
                 for kk in 0..kc {
                     let tap = &taps[k0 + kk];
                     let row = &mut dst[kk * ld..kk * ld + ld.max(cols)];
                     row.fill(0.0);
-                    for &(j, oy, ox, run) in &runs {
+                    for &Run { j, oy, ox, len: run } in runs {
                         let iy = (oy * s) as isize + tap.dy;
                         let (a, b) = (ox.max(tap.lo), (ox + run).min(tap.hi));
                         if iy >= 0 && (iy as usize) < x.h && a < b {
@@ -294,9 +312,13 @@ impl PackedWeights {
             Pixels::Rows { ptr, ld } => (ptr, ld),
             patches => {
                 let mut all = vec![0.0f32; self.k * n];
-                let taps = patches.taps(self.k);
+                let (taps, runs) = (patches.taps(self.k), patches.runs((0, n)));
                 // SAFETY: patches read only the tensor they borrow.
-                unsafe { patches.fill(&taps, (0, self.k), (0, n), &mut all, n, |d, s| d.copy_from_slice(s)) };
+                unsafe {
+                    patches.fill((&taps, &runs), (0, self.k), (0, n), &mut all, n, |d, s| {
+                        d.copy_from_slice(s)
+                    })
+                };
                 materialised = all;
                 (materialised.as_ptr(), n)
             }

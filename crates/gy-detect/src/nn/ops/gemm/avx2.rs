@@ -39,13 +39,18 @@ pub(super) unsafe fn product(
     let taps = b.taps(k);
     for n0 in (0..n).step_by(NR) {
         let cols = NR.min(n - n0);
+        let runs = b.runs((n0, cols));
         for k0 in (0..k).step_by(KC) {
             let kc = KC.min(k - k0);
             let first = k0 == 0;
             let last = k0 + kc == k;
             // SAFETY: rows [k0, k0 + kc) and columns [n0, n0 + cols) of B are the caller's.
             // SAFETY (copy_run): this function runs with AVX2.
-            unsafe { b.fill(&taps, (k0, kc), (n0, cols), &mut panel.0, NR, |d, s| copy_run(d, s)) };
+            unsafe {
+                b.fill((&taps, &runs), (k0, kc), (n0, cols), &mut panel.0, NR, |d, s| {
+                    copy_run(d, s)
+                })
+            };
             for j in (0..cols).step_by(STRIP) {
                 let width = STRIP.min(cols - j);
                 let edge = Edge::new(width);

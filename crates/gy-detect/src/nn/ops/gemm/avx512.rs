@@ -25,12 +25,17 @@ pub(super) unsafe fn product(
             let lanes = cols.saturating_sub(16 * v).min(16);
             ((1u32 << lanes) - 1) as __mmask16
         });
+        let runs = b.runs((n0, cols));
         for k0 in (0..k).step_by(KC) {
             let kc = KC.min(k - k0);
             let last = k0 + kc == k;
             // SAFETY: rows [k0, k0 + kc) and columns [n0, n0 + cols) of B are the caller's.
             // SAFETY (copy_run): this function runs with AVX-512F.
-            unsafe { b.fill(&taps, (k0, kc), (n0, cols), &mut panel.0, NR, |d, s| copy_run(d, s)) };
+            unsafe {
+                b.fill((&taps, &runs), (k0, kc), (n0, cols), &mut panel.0, NR, |d, s| {
+                    copy_run(d, s)
+                })
+            };
             for block in 0..blocks {
                 let rows = MR.min(m - block * MR);
                 // SAFETY: block `block` of the packed weights from row k0 has kc x MR values; the
