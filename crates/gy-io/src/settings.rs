@@ -6,7 +6,7 @@
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
-//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs` and `Detector.Precision` (auto, fp32 or bf16). Unknown keys
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16) and `Detector.Workers`. Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 use crate::opencv_yaml::{YamlDoc, YamlValue};
@@ -59,6 +59,11 @@ pub struct DetectorSettings {
     pub timeout_ms: f64,
     /// The arithmetic of the network's convolution products (`Detector.Precision`).
     pub precision: DetectorPrecision,
+    /// Frames detected at once, each on its own thread (`Detector.Workers`, at least 1): frame
+    /// `i` goes to worker `i mod workers`. Two keep both cores of a 2-core CPU busy where one
+    /// detection takes longer than the rest of a frame's work; each frame waits longer (its
+    /// latency grows), but more frames are done per second.
+    pub workers: usize,
 }
 
 /// `Detector.Precision`: the detector network's arithmetic in the SLAM pipeline.
@@ -93,6 +98,7 @@ impl Default for DetectorSettings {
             conf_threshold: 0.25,
             timeout_ms: 250.0,
             precision: DetectorPrecision::Auto,
+            workers: 2,
         }
     }
 }
@@ -220,11 +226,25 @@ impl Reader<'_> {
                 }
             },
         };
+        let workers_key = "Detector.Workers";
+        let workers = match self.u32(workers_key)? {
+            None => defaults.workers,
+            Some(0) => {
+                let line = self.doc.get(workers_key).map_or(0, |e| e.line);
+                return Err(IoError::parse(
+                    self.path,
+                    line,
+                    format!("`{workers_key}` must be at least 1"),
+                ));
+            }
+            Some(w) => w as usize,
+        };
         Ok(DetectorSettings {
             dynamic_classes,
             conf_threshold,
             timeout_ms,
             precision,
+            workers,
         })
     }
 
@@ -514,11 +534,12 @@ impl Settings {
         let classes: Vec<String> = self.detector.dynamic_classes.iter().map(|c| c.to_string()).collect();
         let _ = write!(
             s,
-            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes; the network's arithmetic\n# (auto: bf16 on AMX tiles where the CPU has them, else fp32)\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\nDetector.Precision: {}\n",
+            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes; the network's arithmetic\n# (auto: bf16 on AMX tiles where the CPU has them, else fp32); frames detected at once, a thread each\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\nDetector.Precision: {}\nDetector.Workers: {}\n",
             classes.join(", "),
             yaml_float(self.detector.conf_threshold),
             yaml_float(self.detector.timeout_ms),
-            self.detector.precision.name()
+            self.detector.precision.name(),
+            self.detector.workers
         );
         s
     }
@@ -661,5 +682,15 @@ mod tests {
         let p = format!("{ORBSLAM3_TUM3}Detector.Precision: int4\n");
         let e = parse(&p).unwrap_err().to_string();
         assert!(e.contains("auto, fp32 or bf16") && e.contains("int4"), "{e}");
+        assert_eq!(parse(ORBSLAM3_TUM3).unwrap().detector.workers, 2);
+        let w = parse(&format!("{ORBSLAM3_TUM3}Detector.Workers: 3\n")).unwrap();
+        assert_eq!(w.detector.workers, 3);
+        assert_eq!(parse(&w.to_orbslam3_yaml()).unwrap().detector, w.detector);
+        for bad in ["0", "1.5", "-1", "two"] {
+            let e = parse(&format!("{ORBSLAM3_TUM3}Detector.Workers: {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("Detector.Workers"), "{bad}: {e}");
+        }
     }
 }

@@ -374,7 +374,17 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
     simulate_walking(&seq, 12);
     patient_detector(&seq);
     let spec = format!("gy:{}", weights.display());
-    for sequential in [false, true] {
+    let settings = seq.join("settings.yaml");
+    let text = std::fs::read_to_string(&settings).unwrap();
+    assert!(
+        text.contains("Detector.Workers: 2"),
+        "two detection workers by default: {text}"
+    );
+    let mut with_boxes = Vec::new();
+    // Threaded with one and with two frames in detection at once, and sequential.
+    for (sequential, workers) in [(false, 1), (false, 2), (true, 2)] {
+        let workers_line = format!("Detector.Workers: {workers}");
+        std::fs::write(&settings, text.replace("Detector.Workers: 2", &workers_line)).unwrap();
         let mut args = vec![
             "run",
             "--sequence",
@@ -405,7 +415,18 @@ fn a_detector_network_runs_on_every_frame_in_its_own_thread() {
             s["ms_per_frame"]["detect"].as_f64().unwrap() > 1.0,
             "the network ran: {s}"
         );
+        let m = &s["ms_per_frame"];
+        let stages: f64 = ["load", "detect", "orb", "track"]
+            .iter()
+            .map(|k| m[*k].as_f64().unwrap())
+            .sum();
+        let latency = m["latency"].as_f64().unwrap();
+        assert!(latency > 0.0 && latency < 2.0 * stages, "a frame's own time: {m}");
+        with_boxes.push(s["frames_with_boxes"].as_u64().unwrap());
     }
+    // Every frame reaches its stage in order and gets its own boxes, however many workers.
+    assert!(with_boxes.iter().all(|&n| n == with_boxes[0]), "{with_boxes:?}");
+    std::fs::write(&settings, &text).unwrap();
     // Missing weights and a bad model name: bad input.
     for bad in ["gy:/no/such.safetensors", "nomodel:x.safetensors", "gy:"] {
         let r = run_in(&seq, &out, &["--detector", bad]);

@@ -207,7 +207,10 @@ pub fn median(v: &mut [f64]) -> f64 {
 
 /// Medians per frame (ms). `load`: decoding; `detect`: the boxes; `orb`: grey conversion,
 /// mask and extraction; `track`: the tracker; `total`: the tracking thread's whole time per
-/// frame, waits for the producer included.
+/// frame, waits for the producer included (the pipeline's throughput: 1000 / total frames a
+/// second); `latency`: a frame's own time from decoding to tracked (the sum of its stages),
+/// what a live camera sees when the pipeline keeps up with it (offline runs decode ahead, and
+/// their frames also wait in the queues between the stages).
 #[derive(Debug, Clone, Serialize)]
 pub struct MsPerFrame {
     pub load: f64,
@@ -215,6 +218,7 @@ pub struct MsPerFrame {
     pub orb: f64,
     pub track: f64,
     pub total: f64,
+    pub latency: f64,
 }
 
 #[derive(Serialize)]
@@ -344,7 +348,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             .progress_chars("=> "),
     );
     let (mut load_ms, mut detect_ms, mut orb_ms) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut track_ms, mut total_ms) = (Vec::new(), Vec::new());
+    let (mut track_ms, mut total_ms, mut latency_ms) = (Vec::new(), Vec::new(), Vec::new());
     let (mut tracked, mut lost, mut skipped) = (0, 0, 0);
     let (mut detection_failures, mut frames_with_boxes) = (0, 0);
     let mut implausible_depth = 0;
@@ -391,6 +395,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 frame.boxes = p.boxes.clone();
                 let outcome = tracker.track_checked(frame, Some(view));
                 track_ms.push(ms(start));
+                latency_ms.push(p.load_ms + p.detect_ms + p.orb_ms + ms(start));
                 if check_still {
                     still.observe(outcome.pose, &depth, (w, h), &p.boxes);
                 }
@@ -437,29 +442,39 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     } else {
         // Four stages, each in its own thread: decode, detect, mask + ORB, track. The
         // detector of frame i runs while frame i+1 is decoded, frame i-1's features are
-        // extracted and frame i-2 is tracked; each stage waits only for what it needs.
-        let (decoded_tx, decoded_rx) = mpsc::sync_channel::<Loaded>(PREFETCH);
-        let (loaded_tx, loaded_rx) = mpsc::sync_channel::<Loaded>(PREFETCH);
+        // extracted and frame i-2 is tracked; each stage waits only for what it needs. The
+        // detection stage has `workers` threads: frame i goes to worker i mod workers, and
+        // extraction takes the frames back in order from the workers in turn.
+        let workers = source.workers();
+        let (decoded_tx, decoded_rx): (Vec<_>, Vec<_>) =
+            (0..workers).map(|_| mpsc::sync_channel::<Loaded>(PREFETCH)).unzip();
+        let (loaded_tx, loaded_rx): (Vec<_>, Vec<_>) =
+            (0..workers).map(|_| mpsc::sync_channel::<Loaded>(PREFETCH)).unzip();
         let (tx, rx) = mpsc::sync_channel::<Prepared>(PREFETCH);
         std::thread::scope(|scope| {
             let (sequence, extractor, source, filter) = (&sequence, &extractor, &source, args.dynamic_filter);
             let still_boxes = &still_boxes;
             scope.spawn(move || {
                 for index in 0..count {
-                    if decoded_tx.send(load(sequence, index)).is_err() {
+                    if decoded_tx[index % workers].send(load(sequence, index)).is_err() {
                         break; // the next stage stopped
                     }
                 }
             });
-            scope.spawn(move || {
-                for decoded in decoded_rx {
-                    if loaded_tx.send(detect(decoded, sequence, source)).is_err() {
-                        break;
+            for (decoded_rx, loaded_tx) in decoded_rx.into_iter().zip(loaded_tx) {
+                scope.spawn(move || {
+                    for decoded in decoded_rx {
+                        if loaded_tx.send(detect(decoded, sequence, source)).is_err() {
+                            break;
+                        }
                     }
-                }
-            });
+                });
+            }
             scope.spawn(move || {
-                for loaded in loaded_rx {
+                for index in 0..count {
+                    let Ok(loaded) = loaded_rx[index % workers].recv() else {
+                        break; // an earlier stage stopped
+                    };
                     if tx
                         .send(extract(loaded, extractor, filter, keep_rgb, still_boxes))
                         .is_err()
@@ -521,6 +536,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             orb: median(&mut orb_ms),
             track: median(&mut track_ms),
             total: median(&mut total_ms),
+            latency: median(&mut latency_ms),
         },
         wall_s: wall.elapsed().as_secs_f64(),
         sequential: args.sequential,

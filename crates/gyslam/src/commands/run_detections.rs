@@ -32,9 +32,11 @@ pub enum BoxSource {
         select: DetectorSettings,
         /// How long a frame's detection may take (`None`: wait, as `--sequential` does).
         timeout: Option<Duration>,
-        /// One thread: the detector has its own core beside extraction and tracking (on two
-        /// cores, splitting its layers over a busy pool made it slower, docs/BENCHMARKS.md).
-        pool: rayon::ThreadPool,
+        /// One one-thread pool per detection worker (`Detector.Workers`): frame `i` is
+        /// detected on pool `i % pools.len()`, so that several frames are in flight at once,
+        /// each on one thread (on two cores, splitting one frame's layers over a busy pool
+        /// made it slower, docs/BENCHMARKS.md).
+        pools: Vec<rayon::ThreadPool>,
         /// What the products run in, as resolved on this CPU: `Bf16` (AMX tiles) or `Fp32`.
         precision: gy_io::DetectorPrecision,
     },
@@ -158,12 +160,24 @@ impl BoxSource {
                 },
             }),
             select: select.clone(),
-            pool: rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .thread_name(|_| "detector".into())
-                .build()
-                .map_err(|e| format!("--detector {spec}: cannot start its thread: {e}"))?,
+            pools: (0..select.workers.max(1))
+                .map(|w| {
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .thread_name(move |_| format!("detector-{w}"))
+                        .build()
+                        .map_err(|e| format!("--detector {spec}: cannot start its thread: {e}"))
+                })
+                .collect::<Result<_, _>>()?,
         })
+    }
+
+    /// How many frames are detected at once (1 without a network).
+    pub fn workers(&self) -> usize {
+        match self {
+            BoxSource::Model { pools, .. } => pools.len(),
+            _ => 1,
+        }
     }
 
     pub fn is_none(&self) -> bool {
@@ -188,10 +202,10 @@ impl BoxSource {
             BoxSource::Model {
                 detector,
                 select,
-                pool,
+                pools,
                 timeout,
                 ..
-            } => Ok(detect_in_pool(detector, pool, rgb, *timeout)?
+            } => Ok(detect_in_pool(detector, &pools[index % pools.len()], rgb, *timeout)?
                 .into_iter()
                 .filter(|d| select.dynamic_classes.contains(&d.class) && d.score as f64 >= select.conf_threshold)
                 .map(|d| clip(d.bbox.map(|v| v as f64)))
