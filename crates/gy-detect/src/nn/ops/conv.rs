@@ -279,6 +279,8 @@ pub(super) mod tests {
             (3, 8, 6, 2, 2, 1),
             (5, 5, 3, 1, 1, 5),
             (4, 4, 5, 2, 2, 4),
+            // A depthwise size no kernel is specialised for (GY's are 3 and 5).
+            (3, 3, 7, 1, 3, 3),
         ];
         // Sizes from a single pixel (all taps but the centre fall in the padding) to maps wide
         // enough for the vector kernels' interior, odd and even.

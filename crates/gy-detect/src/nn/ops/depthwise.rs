@@ -159,11 +159,22 @@ fn channel<const B: usize>((conv, src, (h, w), weights, bias, (dst, padded), (ho
             let rows = &mut dst[oy * wo..(oy + r) * wo];
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             unsafe {
-                match (wo > 8, r) {
-                    (false, ROWS) => avx2::rows::<1, ROWS>(&block, oy, rows),
-                    (true, ROWS) => avx2::rows::<2, ROWS>(&block, oy, rows),
-                    (false, _) => avx2::rows::<1, 1>(&block, oy, &mut rows[..wo]),
-                    (true, _) => avx2::rows::<2, 1>(&block, oy, &mut rows[..wo]),
+                macro_rules! filter {
+                    ($k:literal, $s:literal) => {
+                        match (wo > 8, r) {
+                            (false, ROWS) => avx2::rows::<1, ROWS, $k, $s>(&block, oy, rows),
+                            (true, ROWS) => avx2::rows::<2, ROWS, $k, $s>(&block, oy, rows),
+                            (false, _) => avx2::rows::<1, 1, $k, $s>(&block, oy, &mut rows[..wo]),
+                            (true, _) => avx2::rows::<2, 1, $k, $s>(&block, oy, &mut rows[..wo]),
+                        }
+                    };
+                }
+                match (block.k, block.s) {
+                    (5, 1) => filter!(5, 1),
+                    (3, 1) => filter!(3, 1),
+                    (5, 2) => filter!(5, 2),
+                    (3, 2) => filter!(3, 2),
+                    _ => filter!(0, 0),
                 }
             }
             oy += if r == ROWS { ROWS } else { 1 };
@@ -302,13 +313,24 @@ mod avx2 {
     use super::super::Act;
     use super::Block;
 
-    /// Output rows `[oy, oy + R)` into `dst`, `8 V` columns at a time.
+    /// Output rows `[oy, oy + R)` into `dst`, `8 V` columns at a time. `K` and `S`: the
+    /// filter's size and stride where known when compiling (GY's 5x5 and 3x3, strides 1 and
+    /// 2), so that the tap loops unroll and which output row a padded row feeds is decided at
+    /// compile time; 0 reads them from the block.
     ///
     /// # Safety
     /// The CPU must have AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn rows<const V: usize, const R: usize>(block: &Block, oy: usize, dst: &mut [f32]) {
-        let (k, s, wo) = (block.k, block.s, block.wo);
+    pub(super) unsafe fn rows<const V: usize, const R: usize, const K: usize, const S: usize>(
+        block: &Block,
+        oy: usize,
+        dst: &mut [f32],
+    ) {
+        let k = if K > 0 { K } else { block.k };
+        let s = if S > 0 { S } else { block.s };
+        debug_assert_eq!((k, s), (block.k, block.s));
+        let (wo, phase_len) = (block.wo, block.phase_len);
+        let weights = &block.weights[..k * k];
         assert!(dst.len() >= R * wo);
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let mut ox = 0;
@@ -316,22 +338,25 @@ mod avx2 {
             let n = (8 * V).min(wo - ox);
             let masks: [__m256i; V] =
                 std::array::from_fn(|v| _mm256_cmpgt_epi32(_mm256_set1_epi32(n.saturating_sub(8 * v) as i32), lanes));
+            // Whole vectors: past a row's end they read the next row or the buffer's spare
+            // block, which feed only lanes that are not stored. The last tap (bottom padded
+            // row, last phase, last column) reads furthest.
+            let furthest = (((oy + R - 1) * s + k - 1) * s + s - 1) * phase_len + (k - 1) / s + ox;
+            assert!(furthest + 8 * V <= block.padded.len());
             let mut acc = [[_mm256_set1_ps(block.bias); V]; R];
-            for row in oy * s..(oy + R - 1) * s + k {
+            // Padded row oy s + t is tap row t - r s of output row oy + r, where that is in [0, k).
+            for t in 0..(R - 1) * s + k {
+                let row = oy * s + t;
                 for kx in 0..k {
-                    let start = (row * s + kx % s) * block.phase_len + kx / s + ox;
-                    // Whole vectors: past the row's end they read the next row or the
-                    // buffer's spare block, which feed only lanes that are not stored.
-                    assert!(start + 8 * V <= block.padded.len());
-                    // SAFETY: 8 V values from `start`, inside `padded` (asserted).
+                    let start = (row * s + kx % s) * phase_len + kx / s + ox;
+                    // SAFETY: 8 V values from `start` <= `furthest`, inside `padded` (asserted).
                     let v: [__m256; V] =
                         std::array::from_fn(|v| unsafe { _mm256_loadu_ps(block.padded.as_ptr().add(start + 8 * v)) });
                     for (r, acc) in acc.iter_mut().enumerate() {
-                        // This padded row is tap row `ky` of output row oy + r, if any.
-                        let Some(ky) = row.checked_sub((oy + r) * s).filter(|&ky| ky < k) else {
+                        let Some(ky) = t.checked_sub(r * s).filter(|&ky| ky < k) else {
                             continue;
                         };
-                        let wt = _mm256_set1_ps(block.weights[ky * k + kx]);
+                        let wt = _mm256_broadcast_ss(&weights[ky * k + kx]);
                         for (a, &x) in acc.iter_mut().zip(&v) {
                             *a = _mm256_fmadd_ps(wt, x, *a);
                         }
