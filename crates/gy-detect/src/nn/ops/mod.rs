@@ -115,25 +115,44 @@ pub enum Act {
     Silu,
 }
 
+/// Cephes' `expf`: `e^x = 2^n e^r` with `n = round(x log2 e)`, `r = x - n ln 2` (ln 2 split in
+/// two for precision), `e^r = 1 + r + r^2 P(r)`. Shared by [`fast_exp`] and the vector SiLUs.
+pub(crate) mod exp_poly {
+    /// Inputs are clamped to this range (`e^x` stays a normal float).
+    pub const MIN: f32 = -87.0;
+    pub const MAX: f32 = 88.0;
+    /// `ln 2 = LN2_HI + LN2_LO`.
+    pub const LN2_HI: f32 = 0.693_359_4;
+    pub const LN2_LO: f32 = -2.121_944_4e-4;
+    /// `P`'s coefficients, highest degree first (Horner's order).
+    pub const P: [f32; 6] = [
+        1.987_569_1e-4,
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        0.166_666_65,
+        0.5,
+    ];
+}
+
 /// `e^x` to ~2 ulp (Cephes' `expf` polynomial) in plain arithmetic, so loops over it
 /// vectorise; libm's `expf` is a call per element and took 8% of a GY forward pass.
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
+    use exp_poly::{LN2_HI, LN2_LO, MAX, MIN, P};
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to the nearest integer
-    let x = x.clamp(-87.0, 88.0);
+    let x = x.clamp(MIN, MAX);
     let shifted = x * LOG2E + MAGIC;
     // The rounded integer sits in the low mantissa bits of `shifted` (no float-to-int
     // conversion, which Rust saturates with scalar code).
     let n_int = shifted.to_bits() as i32 - 0x4B40_0000;
     let n = shifted - MAGIC;
-    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 0.166_666_65;
-    p = p * r + 0.5;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = P[0];
+    for c in &P[1..] {
+        p = p * r + c;
+    }
     let y = p * r * r + r + 1.0;
     y * f32::from_bits(((n_int + 127) as u32) << 23)
 }

@@ -197,9 +197,10 @@ unsafe fn kernel<const R: usize, const V: usize>(args: Args) {
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 pub(in crate::nn::ops) fn silu8(x: __m256) -> __m256 {
+    use crate::nn::ops::exp_poly::{LN2_HI, LN2_LO, MAX, MIN, P};
     let t = _mm256_min_ps(
-        _mm256_max_ps(_mm256_sub_ps(_mm256_setzero_ps(), x), _mm256_set1_ps(-87.0)),
-        _mm256_set1_ps(88.0),
+        _mm256_max_ps(_mm256_sub_ps(_mm256_setzero_ps(), x), _mm256_set1_ps(MIN)),
+        _mm256_set1_ps(MAX),
     );
     let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm256_mul_ps(
         t,
@@ -207,11 +208,11 @@ pub(in crate::nn::ops) fn silu8(x: __m256) -> __m256 {
     ));
     let r = _mm256_fnmadd_ps(
         n,
-        _mm256_set1_ps(-2.121_944_4e-4),
-        _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_359_4), t),
+        _mm256_set1_ps(LN2_LO),
+        _mm256_fnmadd_ps(n, _mm256_set1_ps(LN2_HI), t),
     );
-    let mut p = _mm256_set1_ps(1.987_569_1e-4);
-    for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 0.166_666_65, 0.5] {
+    let mut p = _mm256_set1_ps(P[0]);
+    for &c in &P[1..] {
         p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
     }
     let one = _mm256_set1_ps(1.0);

@@ -77,9 +77,10 @@ pub(super) unsafe fn product(
 #[target_feature(enable = "avx512f")]
 #[inline]
 pub(in crate::nn::ops) fn silu16(x: __m512) -> __m512 {
+    use crate::nn::ops::exp_poly::{LN2_HI, LN2_LO, MAX, MIN, P};
     let t = _mm512_min_ps(
-        _mm512_max_ps(_mm512_sub_ps(_mm512_setzero_ps(), x), _mm512_set1_ps(-87.0)),
-        _mm512_set1_ps(88.0),
+        _mm512_max_ps(_mm512_sub_ps(_mm512_setzero_ps(), x), _mm512_set1_ps(MIN)),
+        _mm512_set1_ps(MAX),
     );
     let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(
         t,
@@ -87,11 +88,11 @@ pub(in crate::nn::ops) fn silu16(x: __m512) -> __m512 {
     ));
     let r = _mm512_fnmadd_ps(
         n,
-        _mm512_set1_ps(-2.121_944_4e-4),
-        _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693_359_4), t),
+        _mm512_set1_ps(LN2_LO),
+        _mm512_fnmadd_ps(n, _mm512_set1_ps(LN2_HI), t),
     );
-    let mut p = _mm512_set1_ps(1.987_569_1e-4);
-    for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 0.166_666_65, 0.5] {
+    let mut p = _mm512_set1_ps(P[0]);
+    for &c in &P[1..] {
         p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
     }
     let one = _mm512_set1_ps(1.0);
