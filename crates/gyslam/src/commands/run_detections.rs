@@ -308,7 +308,9 @@ pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, u
     Some(mask)
 }
 
-/// Binary dilation by a (2r+1)-square, separably with running counts: O(pixels).
+/// Binary dilation by a (2r+1)-square, separably with running counts: O(pixels). The vertical
+/// pass keeps one count per column and walks the image row by row (walking it column by
+/// column, a cache line per pixel, was most of `box-depth`'s mask time: ~6% of a run's CPU).
 fn dilate(src: &[u8], w: usize, h: usize, r: usize) -> Vec<u8> {
     let mut rows = vec![0u8; w * h];
     for y in 0..h {
@@ -325,16 +327,22 @@ fn dilate(src: &[u8], w: usize, h: usize, r: usize) -> Vec<u8> {
         }
     }
     let mut out = vec![0u8; w * h];
-    for x in 0..w {
-        let mut count: usize = (0..r.min(h)).map(|y| rows[y * w + x] as usize).sum();
-        for y in 0..h {
-            if y + r < h {
-                count += rows[(y + r) * w + x] as usize;
-            }
-            if y > r {
-                count -= rows[(y - r - 1) * w + x] as usize;
-            }
-            out[y * w + x] = (count > 0) as u8;
+    // counts[x]: set pixels of column x in rows [y - r, y + r].
+    let mut counts = vec![0u32; w];
+    for row in rows.chunks_exact(w).take(r.min(h)) {
+        counts.iter_mut().zip(row).for_each(|(c, &v)| *c += v as u32);
+    }
+    for y in 0..h {
+        if y + r < h {
+            let enter = &rows[(y + r) * w..(y + r + 1) * w];
+            counts.iter_mut().zip(enter).for_each(|(c, &v)| *c += v as u32);
+        }
+        if y > r {
+            let leave = &rows[(y - r - 1) * w..(y - r) * w];
+            counts.iter_mut().zip(leave).for_each(|(c, &v)| *c -= v as u32);
+        }
+        for (o, &c) in out[y * w..(y + 1) * w].iter_mut().zip(&counts) {
+            *o = (c > 0) as u8;
         }
     }
     out
