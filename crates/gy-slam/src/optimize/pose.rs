@@ -2,7 +2,8 @@
 //! the matched map points, robust to wrong matches. Four rounds of ten Levenberg–Marquardt
 //! iterations on the observations currently classed as inliers, each round restarting from the
 //! initial pose; after each round every observation is re-classified by its chi-square against
-//! 5.991 (monocular) or 7.815 (stereo); the Huber kernel is dropped for the last round.
+//! 5.991 (monocular) or 7.815 (stereo); the Huber kernel is dropped for the last round. A round
+//! ends early when a step no longer lowers the cost measurably ([`CONVERGED`]).
 
 use gy_geom::{Se3, Vec3};
 use nalgebra::{Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6};
@@ -34,6 +35,11 @@ pub struct PoseResult {
 
 const ROUNDS: usize = 4;
 const ITERATIONS: usize = 10;
+/// A round stops early once a step lowers the cost by no more than this fraction: the pose has
+/// converged, and the remaining iterations (g2o runs all ten) only move it by rounding noise.
+/// Measured on a walking sequence: ~30 Jacobian and ~87 cost passes per optimisation before,
+/// about 19 of the accepted steps changing the cost by under 1e-6 of itself.
+const CONVERGED: f64 = 1e-6;
 
 /// Information-weighted squared error and residual rows of one observation at `pose`.
 fn error(o: &PoseObservation, pose: &Se3, rig: &Rig) -> Option<(f64, Vector3<f64>, SMatrix<f64, 3, 6>)> {
@@ -110,7 +116,7 @@ fn solve(obs: &[PoseObservation], inliers: &[bool], start: &Se3, rig: &Rig, robu
             h += j.transpose() * j * w;
             g += j.transpose() * e * w;
         }
-        let mut improved = false;
+        let (mut improved, mut converged) = (false, false);
         for _ in 0..10 {
             let mut damped = h;
             for k in 0..6 {
@@ -124,6 +130,7 @@ fn solve(obs: &[PoseObservation], inliers: &[bool], start: &Se3, rig: &Rig, robu
             let candidate = retract(&pose, &step);
             let c = cost(obs, inliers, &candidate, rig, robust);
             if c < current {
+                converged = current - c <= CONVERGED * current;
                 pose = candidate;
                 current = c;
                 lambda = (lambda / 3.0).max(1e-9);
@@ -132,7 +139,7 @@ fn solve(obs: &[PoseObservation], inliers: &[bool], start: &Se3, rig: &Rig, robu
             }
             lambda *= 4.0;
         }
-        if !improved {
+        if !improved || converged {
             break;
         }
     }
