@@ -2,9 +2,11 @@
 //! cores). Same packing and panels as the AVX-512 product; the micro-kernel keeps a 6 x 16
 //! block of outputs in 12 of the 16 registers (two vectors of pixels and a broadcast weight
 //! in the others). The 64-column panel is swept in 16-column strips, each strip outermost
-//! over the weight blocks: a strip of `KC` rows (12 KiB) stays in a 32 KiB L1 while the
-//! weights stream past it, and the bias seeds, and the activation finishes, each block in
-//! registers.
+//! over the weight blocks, so that the weights stream past a strip of at most `KC` rows; the
+//! bias seeds, and the activation finishes, each block in registers. (A strip's rows lie 256
+//! bytes apart and fall into 16 of a 32 KiB L1's 64 sets, so a full 192-row strip does not
+//! quite stay in L1; a strip-contiguous panel and a padded row stride were both measured on
+//! GY, whose reductions are mostly short, and gained nothing, docs/BENCHMARKS.md.)
 //!
 //! Before these kernels the AVX2 path materialised the im2col matrix and handed it to
 //! matrixmultiply, which packed it again: on a Zen 3 core packing, copying and zeroing took
