@@ -334,9 +334,13 @@ impl Op {
         match self {
             Op::Conv(c) => c.forward(x),
             Op::Ghost(cv1, cv2) => {
-                let y = cv1.forward(x);
+                // The cheap half is appended to the primary one, which is made with room for
+                // it: one copy of half the output instead of a concatenation's copy of all.
+                let (ho, wo) = cv1.out_size(x.h, x.w);
+                let mut y = cv1.forward_reserving(x, cv2.c2 * ho * wo);
                 let z = cv2.forward(&y);
-                Tensor::concat(&[&y, &z])
+                y.append(&z);
+                y
             }
             Op::Bottleneck { cv1, cv2, add } => {
                 let mut y = cv2.forward(&cv1.forward(x));

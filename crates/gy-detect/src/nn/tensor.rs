@@ -25,8 +25,24 @@ impl Tensor {
     /// # Safety
     /// `write` must write all `c * h * w` values (and may not read any before writing it).
     pub unsafe fn written_by(c: usize, h: usize, w: usize, write: impl FnOnce(*mut f32)) -> Self {
+        // SAFETY: the caller's promise.
+        unsafe { Self::written_by_reserving(c, h, w, 0, write) }
+    }
+
+    /// [`Tensor::written_by`] with room for `extra` more values, which [`Tensor::append`]
+    /// then fills without reallocating.
+    ///
+    /// # Safety
+    /// As [`Tensor::written_by`].
+    pub unsafe fn written_by_reserving(
+        c: usize,
+        h: usize,
+        w: usize,
+        extra: usize,
+        write: impl FnOnce(*mut f32),
+    ) -> Self {
         let n = c * h * w;
-        let mut data = Vec::<f32>::with_capacity(n);
+        let mut data = Vec::<f32>::with_capacity(n + extra);
         write(data.as_mut_ptr());
         // SAFETY: the caller's promise: all n values are initialised now.
         unsafe { data.set_len(n) };
@@ -41,6 +57,18 @@ impl Tensor {
     #[inline]
     pub fn plane(&self, c: usize) -> &[f32] {
         &self.data[c * self.h * self.w..(c + 1) * self.h * self.w]
+    }
+
+    /// `other`'s channels after this tensor's, in place: [`Tensor::concat`] of the two without
+    /// copying `self` (where it was made with room to spare, nothing is reallocated).
+    pub fn append(&mut self, other: &Tensor) {
+        assert_eq!(
+            (other.h, other.w),
+            (self.h, self.w),
+            "concatenated maps share their size"
+        );
+        self.data.extend_from_slice(&other.data);
+        self.c += other.c;
     }
 
     /// Channel-wise concatenation (all inputs share height and width).

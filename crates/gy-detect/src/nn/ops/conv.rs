@@ -125,6 +125,12 @@ impl Conv {
     }
 
     pub fn forward(&self, x: &Tensor) -> Tensor {
+        self.forward_reserving(x, 0)
+    }
+
+    /// [`Conv::forward`] into a tensor with room for `extra` more values (for a
+    /// [`Tensor::append`] after it; depthwise filters ignore it).
+    pub fn forward_reserving(&self, x: &Tensor, extra: usize) -> Tensor {
         assert_eq!(x.c, self.c1, "convolution input channels");
         let (ho, wo) = self.out_size(x.h, x.w);
         if self.g == self.c1 && self.c1 == self.c2 {
@@ -192,7 +198,7 @@ impl Conv {
         };
         // SAFETY: the bands cover every output row, the groups every channel, and each product
         // writes all its rows and columns.
-        unsafe { Tensor::written_by(self.c2, ho, wo, write) }
+        unsafe { Tensor::written_by_reserving(self.c2, ho, wo, extra, write) }
     }
 }
 
