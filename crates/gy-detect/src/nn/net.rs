@@ -354,7 +354,10 @@ impl Op {
                 for op in m {
                     y = op.forward(&[&y]);
                 }
-                cv3.forward(&Tensor::concat(&[&y, &cv2.forward(x)]))
+                // Appended rather than concatenated: where the allocator can grow `y` in
+                // place, only the second branch is copied.
+                y.append(&cv2.forward(x));
+                cv3.forward(&y)
             }
             Op::GhostBottleneck {
                 conv0,
