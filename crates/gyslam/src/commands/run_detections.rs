@@ -121,7 +121,8 @@ impl BoxSource {
         }
     }
 
-    /// A network on its own one-thread pool, boxes at `conf_threshold` and above; bf16 where
+    /// A network on `Detector.Workers` one-thread pools of its own, boxes at `conf_threshold`
+    /// and above; bf16 where
     /// the CPU has AMX and the settings ask for it or leave it to `auto` (the default), else
     /// fp32 (with a warning where bf16 was asked for: settings files travel between machines).
     fn model(
