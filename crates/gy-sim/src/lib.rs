@@ -1,7 +1,8 @@
 //! gy-sim: a synthetic dynamic RGB-D benchmark with exact ground truth.
 //!
 //! A small z-buffer rasteriser renders procedurally textured scenes (an office-like room, a
-//! plant-factory aisle) with articulated people, transport robots and packages, from camera
+//! plant-factory aisle) with articulated people (most in striped, plaid, checked or printed
+//! shirts, which give ORB corners as real clothes do), transport robots and packages, from camera
 //! motions that mimic the TUM RGB-D recordings and the GY-SLAM transport robot. Output is a TUM
 //! RGB-D folder (rgb/, depth/, lists, ground truth at 100 Hz, ORB-SLAM3 settings) plus YOLO
 //! labels, instance masks and the static scene as a point cloud.

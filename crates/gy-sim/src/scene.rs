@@ -26,6 +26,11 @@ pub struct Materials {
 }
 
 impl Materials {
+    /// What material `id` was generated as.
+    pub fn kind(&self, id: MaterialId) -> TextureKind {
+        self.kinds[id as usize].0
+    }
+
     /// The material of `kind`, generated once per `(kind, variant)`.
     pub fn get(&mut self, kind: TextureKind, variant: u64, seed: u64) -> MaterialId {
         if let Some(i) = self.kinds.iter().position(|&(k, v)| k == kind && v == variant) {

@@ -7,7 +7,7 @@ use crate::mesh::Mesh;
 use crate::render::render;
 use crate::scene::Scene;
 use crate::sensor::{colour_noise, depth_to_raw, DEPTH_FACTOR};
-use crate::texture::TextureKind;
+use crate::texture::{ClothPattern, TextureKind};
 use crate::{SimError, CLASS_PACKAGE, CLASS_PERSON, CLASS_ROBOT};
 use gy_geom::{Distortion, PinholeCamera, Vec3};
 use gy_io::{Settings, SettingsFormat, Trajectory};
@@ -73,6 +73,9 @@ impl Default for SimConfig {
         }
     }
 }
+
+/// Share of people whose shirt has a pattern (stripes, plaid, checks or a print).
+pub const SHIRT_PATTERNED_SHARE: f64 = 0.75;
 
 /// Timestamp of the first frame (TUM sequences use Unix times).
 pub const T0: f64 = 1_700_000_000.0;
@@ -191,9 +194,46 @@ impl World {
             ];
             scene.materials.get(TextureKind::Cloth(c), 0, seed)
         };
+        // Most shirts carry a pattern, as people's clothes do: with plain shirts only, a person
+        // had so few corners that plain SLAM hardly saw them (0.16% of its inliers on walking
+        // xyz) where ORB-SLAM3 on TUM's walking sequences loses 0.2-0.8 m to them. The pattern
+        // is drawn from its own stream, keyed by the world's seed and the shirt's colour, so
+        // every other draw of the world (paths, seats, colours, clutter) stays as it was.
+        let shirt = |scene: &mut Scene, rng: &mut ChaCha8Rng| {
+            let c = [
+                rng.gen_range(30..220u8),
+                rng.gen_range(30..220u8),
+                rng.gen_range(30..220u8),
+            ];
+            let key = u64::from_le_bytes([c[0], c[1], c[2], 0x5A, 0x17, 0xC3, 0x2E, 0x91]);
+            let mut look = ChaCha8Rng::seed_from_u64(seed.rotate_left(17) ^ key);
+            if !look.gen_bool(SHIRT_PATTERNED_SHARE) {
+                return scene.materials.get(TextureKind::Cloth(c), 0, seed);
+            }
+            let mut accent: [u8; 3] = std::array::from_fn(|_| look.gen_range(20..236u8));
+            let luma = |k: [u8; 3]| 0.299 * f64::from(k[0]) + 0.587 * f64::from(k[1]) + 0.114 * f64::from(k[2]);
+            if (luma(accent) - luma(c)).abs() < 60.0 {
+                // Too little contrast to read as a pattern: push the accent to the other end.
+                let target = if luma(c) > 128.0 { 0.25 } else { 4.0 };
+                accent = accent.map(|a| (f64::from(a) * target).clamp(15.0, 245.0) as u8);
+            }
+            let period = look.gen_range(8..=25u8);
+            let pattern = match look.gen_range(0..4) {
+                0 => ClothPattern::Stripes { period },
+                1 => ClothPattern::Plaid { period },
+                2 => ClothPattern::Checks { period },
+                _ => ClothPattern::Print,
+            };
+            let kind = TextureKind::PatternedCloth {
+                base: c,
+                accent,
+                pattern,
+            };
+            scene.materials.get(kind, 0, seed)
+        };
         let person = |scene: &mut Scene, rng: &mut ChaCha8Rng, behaviour: Behaviour| {
             let look = PersonLook {
-                shirt: cloth(scene, rng),
+                shirt: shirt(scene, rng),
                 trousers: cloth(scene, rng),
                 skin: scene.materials.get(TextureKind::Skin, 0, seed),
             };
@@ -651,4 +691,49 @@ pub fn static_points(scene: &Scene, spacing: f64) -> Vec<([f32; 3], [u8; 3])> {
 /// The path under `out` of frame `i`'s file in `sub` with extension `ext`.
 pub fn frame_path(out: &Path, world: &World, i: usize, sub: &str, ext: &str) -> PathBuf {
     out.join(sub).join(format!("{}.{ext}", stamp(world, i)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{AgentsKind, CameraKind, SceneKind};
+
+    #[test]
+    fn most_shirts_are_patterned_and_trousers_stay_plain() {
+        let (mut shirts, mut patterned) = (0, 0);
+        for seed in 0..12 {
+            let world = World::new(SimConfig {
+                scene: if seed % 2 == 0 {
+                    SceneKind::Room
+                } else {
+                    SceneKind::PlantFactory
+                },
+                camera: CameraKind::Static,
+                agents: if seed % 4 < 2 {
+                    AgentsKind::Walking
+                } else {
+                    AgentsKind::Sitting
+                },
+                seed,
+                frames: 1,
+                fps: 30.0,
+                width: 64,
+                height: 48,
+                motion_blur: false,
+            })
+            .unwrap();
+            for p in &world.people {
+                let kind = |id| world.scene.materials.kind(id);
+                assert!(matches!(kind(p.look.trousers), TextureKind::Cloth(_)));
+                shirts += 1;
+                patterned += usize::from(matches!(kind(p.look.shirt), TextureKind::PatternedCloth { .. }));
+            }
+        }
+        // 0.75 of ~24 shirts: a share far from 0 and 1 shows both kinds are drawn.
+        assert!(shirts >= 20, "{shirts} shirts");
+        assert!(
+            patterned * 10 >= shirts * 5 && patterned < shirts,
+            "{patterned} of {shirts}"
+        );
+    }
 }

@@ -45,9 +45,30 @@ pub enum TextureKind {
     PlantTray,
     Cardboard,
     Cloth([u8; 3]),
+    /// A garment with a woven or printed pattern in two colours: ORB finds corners on it, as on
+    /// the checked and striped shirts of TUM's walking sequences (plain cloth has almost none).
+    PatternedCloth {
+        base: [u8; 3],
+        accent: [u8; 3],
+        pattern: ClothPattern,
+    },
     Skin,
     RobotBody,
     Screen,
+}
+
+/// The patterns of [`TextureKind::PatternedCloth`]; `period` is the repeats per metre (an
+/// integer, so the 1-m texture tiles seamlessly).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClothPattern {
+    /// Horizontal stripes.
+    Stripes { period: u8 },
+    /// Stripes both ways, darker where they cross (tartan, flannel shirts).
+    Plaid { period: u8 },
+    /// A checkerboard (gingham).
+    Checks { period: u8 },
+    /// A plain garment with printed shapes on it (logos, lettering).
+    Print,
 }
 
 /// Smooth value noise in [0, 1] on a periodic lattice of `cells` per side (tiles seamlessly).
@@ -178,6 +199,19 @@ pub fn generate(kind: TextureKind, seed: u64) -> Texture {
                 ));
             }
         }
+        TextureKind::PatternedCloth {
+            accent,
+            pattern: ClothPattern::Print,
+            ..
+        } => {
+            metres = 1.0;
+            let accent = accent.map(f32::from);
+            for k in 0..80 {
+                let colour = if k % 3 == 0 { rand_colour(&mut rng) } else { accent };
+                let (w, h) = (rng.gen_range(0.01..0.08), rng.gen_range(0.01..0.05));
+                rects.push((rng.gen::<f32>(), rng.gen::<f32>(), w, h, colour));
+            }
+        }
         TextureKind::FloorTiles | TextureKind::Concrete | TextureKind::FloorMarking => metres = 2.0,
         TextureKind::PlantTray => {
             metres = 0.6;
@@ -244,6 +278,35 @@ pub fn generate(kind: TextureKind, seed: u64) -> Texture {
                     let folds = 0.85 + 0.3 * octaves[1].at(u, v * 0.3);
                     scale([c[0] as f32, c[1] as f32, c[2] as f32], folds + 0.15 * (fine - 0.5))
                 }
+                TextureKind::PatternedCloth { base, accent, pattern } => {
+                    let folds = 0.85 + 0.3 * octaves[1].at(u, v * 0.3);
+                    let (base, accent) = (base.map(f32::from), accent.map(f32::from));
+                    let band = |a: f32, period: u8| (a * f32::from(period)).fract() < 0.4;
+                    let c = match pattern {
+                        ClothPattern::Stripes { period } => {
+                            if band(v, period) {
+                                accent
+                            } else {
+                                base
+                            }
+                        }
+                        ClothPattern::Plaid { period } => match (band(u, period), band(v, period)) {
+                            (true, true) => scale(accent, 0.6),
+                            (true, false) | (false, true) => mix(base, accent, 0.6),
+                            (false, false) => base,
+                        },
+                        ClothPattern::Checks { period } => {
+                            let cell = |a: f32| (a * f32::from(period)).floor() as i32;
+                            if (cell(u) + cell(v)).rem_euclid(2) == 0 {
+                                accent
+                            } else {
+                                base
+                            }
+                        }
+                        ClothPattern::Print => base,
+                    };
+                    scale(c, folds + 0.15 * (fine - 0.5))
+                }
                 TextureKind::Skin => scale([220.0, 170.0, 140.0], 0.85 + 0.25 * n),
                 TextureKind::RobotBody => scale([235.0, 120.0, 30.0], 0.8 + 0.3 * n),
             };
@@ -276,6 +339,46 @@ mod tests {
         let q = a.sample(0.25 + a.metres, 0.5 - 2.0 * a.metres);
         for k in 0..3 {
             assert!((p[k] - q[k]).abs() < 1e-2, "wraps");
+        }
+    }
+
+    /// Texels whose right or lower neighbour differs by more than 40 grey levels: the edges an
+    /// ORB corner needs.
+    fn edge_share(t: &Texture) -> f64 {
+        let luma = |c: [f32; 3]| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2];
+        let n = t.size;
+        let edges = (0..n * n)
+            .filter(|&i| {
+                let (x, y) = (i % n, i / n);
+                let here = luma(t.rgb[i]);
+                let right = luma(t.rgb[y * n + (x + 1) % n]);
+                let below = luma(t.rgb[((y + 1) % n) * n + x]);
+                (here - right).abs() > 40.0 || (here - below).abs() > 40.0
+            })
+            .count();
+        edges as f64 / (n * n) as f64
+    }
+
+    #[test]
+    fn patterned_cloth_has_edges_where_plain_cloth_has_none() {
+        let plain = generate(TextureKind::Cloth([40, 60, 160]), 3);
+        assert_eq!(edge_share(&plain), 0.0);
+        for pattern in [
+            ClothPattern::Stripes { period: 12 },
+            ClothPattern::Plaid { period: 9 },
+            ClothPattern::Checks { period: 20 },
+            ClothPattern::Print,
+        ] {
+            let t = generate(
+                TextureKind::PatternedCloth {
+                    base: [40, 60, 160],
+                    accent: [230, 230, 200],
+                    pattern,
+                },
+                3,
+            );
+            let share = edge_share(&t);
+            assert!(share > 0.01, "{pattern:?}: {share}");
         }
     }
 
