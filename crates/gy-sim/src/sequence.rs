@@ -186,12 +186,9 @@ impl World {
         };
         let mut people = Vec::new();
         let mut robots = Vec::new();
+        let cloth_colour = |rng: &mut ChaCha8Rng| -> [u8; 3] { std::array::from_fn(|_| rng.gen_range(30..220u8)) };
         let cloth = |scene: &mut Scene, rng: &mut ChaCha8Rng| {
-            let c = [
-                rng.gen_range(30..220u8),
-                rng.gen_range(30..220u8),
-                rng.gen_range(30..220u8),
-            ];
+            let c = cloth_colour(rng);
             scene.materials.get(TextureKind::Cloth(c), 0, seed)
         };
         // Most shirts carry a pattern, as people's clothes do: with plain shirts only, a person
@@ -200,11 +197,7 @@ impl World {
         // is drawn from its own stream, keyed by the world's seed and the shirt's colour, so
         // every other draw of the world (paths, seats, colours, clutter) stays as it was.
         let shirt = |scene: &mut Scene, rng: &mut ChaCha8Rng| {
-            let c = [
-                rng.gen_range(30..220u8),
-                rng.gen_range(30..220u8),
-                rng.gen_range(30..220u8),
-            ];
+            let c = cloth_colour(rng);
             let key = u64::from_le_bytes([c[0], c[1], c[2], 0x5A, 0x17, 0xC3, 0x2E, 0x91]);
             let mut look = ChaCha8Rng::seed_from_u64(seed.rotate_left(17) ^ key);
             if !look.gen_bool(SHIRT_PATTERNED_SHARE) {
