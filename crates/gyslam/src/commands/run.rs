@@ -443,7 +443,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         // Four stages, each in its own thread: decode, detect, mask + ORB, track. The
         // detector of frame i runs while frame i+1 is decoded, frame i-1's features are
         // extracted and frame i-2 is tracked; each stage waits only for what it needs. The
-        // detection stage has `workers` threads: frame i goes to worker i mod workers, and
+        // detection stage has `workers` threads: frame i goes to `source.worker_of(i)`, and
         // extraction takes the frames back in order from the workers in turn.
         let workers = source.workers();
         let (decoded_tx, decoded_rx): (Vec<_>, Vec<_>) =
@@ -456,7 +456,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             let still_boxes = &still_boxes;
             scope.spawn(move || {
                 for index in 0..count {
-                    if decoded_tx[index % workers].send(load(sequence, index)).is_err() {
+                    if decoded_tx[source.worker_of(index)].send(load(sequence, index)).is_err() {
                         break; // the next stage stopped
                     }
                 }
@@ -472,7 +472,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             }
             scope.spawn(move || {
                 for index in 0..count {
-                    let Ok(loaded) = loaded_rx[index % workers].recv() else {
+                    let Ok(loaded) = loaded_rx[source.worker_of(index)].recv() else {
                         break; // an earlier stage stopped
                     };
                     if tx

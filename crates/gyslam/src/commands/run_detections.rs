@@ -122,9 +122,9 @@ impl BoxSource {
     }
 
     /// A network on `Detector.Workers` one-thread pools of its own, boxes at `conf_threshold`
-    /// and above; bf16 where
-    /// the CPU has AMX and the settings ask for it or leave it to `auto` (the default), else
-    /// fp32 (with a warning where bf16 was asked for: settings files travel between machines).
+    /// and above; bf16 where the CPU has AMX and the settings ask for it or leave it to `auto`
+    /// (the default), else fp32 (with a warning where bf16 was asked for: settings files travel
+    /// between machines).
     fn model(
         mut net: gy_detect::nn::Network,
         imgsz: usize,
@@ -181,6 +181,12 @@ impl BoxSource {
         }
     }
 
+    /// The detection worker (and pool) of frame `index`: the pipeline's routing and the pool
+    /// choice in [`BoxSource::boxes`] follow this one rule.
+    pub fn worker_of(&self, index: usize) -> usize {
+        index % self.workers()
+    }
+
     pub fn is_none(&self) -> bool {
         matches!(self, BoxSource::None)
     }
@@ -206,7 +212,7 @@ impl BoxSource {
                 pools,
                 timeout,
                 ..
-            } => Ok(detect_in_pool(detector, &pools[index % pools.len()], rgb, *timeout)?
+            } => Ok(detect_in_pool(detector, &pools[self.worker_of(index)], rgb, *timeout)?
                 .into_iter()
                 .filter(|d| select.dynamic_classes.contains(&d.class) && d.score as f64 >= select.conf_threshold)
                 .map(|d| clip(d.bbox.map(|v| v as f64)))
