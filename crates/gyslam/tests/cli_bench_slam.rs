@@ -107,6 +107,21 @@ fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
         assert!(inliers > 0 && on_moving <= inliers, "{l}");
     }
     assert!(md.contains("Tracking inliers on moving objects"), "{md}");
+    // Across the suite: box against none, from the same medians as Table 7.
+    assert!(md.contains("Across sequences"), "{md}");
+    let rmse = |l: &str, col: usize| -> f64 { l.split(',').nth(col).unwrap().parse().unwrap() };
+    let ratios: Vec<f64> = lines[1..].iter().map(|l| rmse(l, 3) / rmse(l, 1)).collect();
+    let want = (ratios.iter().map(|r| r.ln()).sum::<f64>() / 2.0).exp();
+    let across = std::fs::read_to_string(report.join("across_sequences.csv")).unwrap();
+    let row = across
+        .lines()
+        .find(|l| l.starts_with("box,none,"))
+        .expect("box against none");
+    let f: Vec<&str> = row.split(',').collect();
+    assert!((f[2].parse::<f64>().unwrap() - want).abs() < 1e-3, "{row} vs {want}");
+    let wins = ratios.iter().filter(|&&r| r < 1.0).count();
+    assert_eq!((f[3], f[4]), (wins.to_string().as_str(), "2"), "{across}");
+    assert_eq!(across.lines().count(), 3, "two ordered pairs: {across}");
 }
 
 #[test]

@@ -249,6 +249,35 @@ fn improvement(baseline: f64, value: f64) -> f64 {
     100.0 * (baseline - value) / baseline
 }
 
+/// One mode against another over a suite.
+#[derive(Debug, Clone, PartialEq)]
+struct HeadToHead {
+    /// exp(mean(ln(a / b))) over the sequences where both have a positive figure.
+    geometric_mean_ratio: f64,
+    /// Sequences where `a`'s figure is lower.
+    wins: usize,
+    sequences: usize,
+}
+
+/// Mode `a` against mode `b` on `values[sequence][mode]` (`None`: not run). `None` when no
+/// sequence has both.
+fn head_to_head(values: &[Vec<Option<f64>>], a: usize, b: usize) -> Option<HeadToHead> {
+    let pairs: Vec<(f64, f64)> = values
+        .iter()
+        .filter_map(|row| Some((row[a]?, row[b]?)))
+        .filter(|&(x, y)| x > 0.0 && y > 0.0 && x.is_finite() && y.is_finite())
+        .collect();
+    if pairs.is_empty() {
+        return None;
+    }
+    let log_mean = pairs.iter().map(|(x, y)| (x / y).ln()).sum::<f64>() / pairs.len() as f64;
+    Some(HeadToHead {
+        geometric_mean_ratio: log_mean.exp(),
+        wins: pairs.iter().filter(|(x, y)| x < y).count(),
+        sequences: pairs.len(),
+    })
+}
+
 /// A table: its title, the RMSE and mean of a run, its CSV file.
 type Metric = (&'static str, fn(&RunResult) -> f64, fn(&RunResult) -> f64, &'static str);
 
@@ -341,6 +370,67 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
         }
         write_table(&mut md, title, &header, &rows)?;
         write_csv(&args.out.join(file), &header, &rows)?;
+    }
+    // Beyond the paper: every mode against every other over the whole suite. Single
+    // sequences at a few mm swing by 10-40% with which static features happen to be drawn
+    // (docs/BENCHMARKS.md), so a suite-wide ratio and win count say more than any one row.
+    if sequences.len() > 1 && modes.len() > 1 {
+        let ate: Vec<Vec<Option<f64>>> = sequences
+            .iter()
+            .map(|s| {
+                modes
+                    .iter()
+                    .map(|&m| cell(s, m).map(|c| med(c, |r| r.ate_rmse)))
+                    .collect()
+            })
+            .collect();
+        let mut header = vec!["mode".to_string()];
+        header.extend(modes.iter().map(|m| format!("vs {}", m.name())));
+        let rows: Vec<Vec<String>> = modes
+            .iter()
+            .enumerate()
+            .map(|(a, m)| {
+                let mut row = vec![m.name()];
+                row.extend(
+                    (0..modes.len()).map(|b| match (a != b).then(|| head_to_head(&ate, a, b)).flatten() {
+                        Some(h) => format!("{:.3} ({}/{})", h.geometric_mean_ratio, h.wins, h.sequences),
+                        None => "-".to_string(),
+                    }),
+                );
+                row
+            })
+            .collect();
+        write_table(
+            &mut md,
+            "Across sequences: ATE RMSE, each mode against each other",
+            &header,
+            &rows,
+        )?;
+        writeln!(
+            md,
+            "Geometric mean over the sequences of the row mode's median ATE RMSE divided by the column \
+             mode's (below 1: the row mode is better), and in brackets on how many sequences the row \
+             mode's is lower.\n"
+        )?;
+        // The CSV in long form: one row per ordered pair of modes.
+        let csv_header: Vec<String> = ["mode", "against", "geometric_mean_ate_ratio", "wins", "sequences"]
+            .map(String::from)
+            .to_vec();
+        let csv_rows: Vec<Vec<String>> = (0..modes.len())
+            .flat_map(|a| (0..modes.len()).map(move |b| (a, b)))
+            .filter(|(a, b)| a != b)
+            .filter_map(|(a, b)| {
+                let h = head_to_head(&ate, a, b)?;
+                Some(vec![
+                    modes[a].name(),
+                    modes[b].name(),
+                    format!("{:.4}", h.geometric_mean_ratio),
+                    h.wins.to_string(),
+                    h.sequences.to_string(),
+                ])
+            })
+            .collect();
+        write_csv(&args.out.join("across_sequences.csv"), &csv_header, &csv_rows)?;
     }
     // Table 12: per-stage time.
     let header: Vec<String> = [
@@ -502,6 +592,27 @@ fn machine() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn head_to_head_is_a_geometric_mean_ratio_and_a_win_count() {
+        // Three sequences, two modes; mode 1 halves the error on two and doubles it on one.
+        let v = vec![
+            vec![Some(0.004), Some(0.002)],
+            vec![Some(0.010), Some(0.005)],
+            vec![Some(0.001), Some(0.002)],
+            vec![Some(0.003), None],
+        ];
+        let h = head_to_head(&v, 1, 0).unwrap();
+        assert!((h.geometric_mean_ratio - 0.5f64.powf(1.0 / 3.0)).abs() < 1e-12, "{h:?}");
+        assert_eq!((h.wins, h.sequences), (2, 3));
+        let back = head_to_head(&v, 0, 1).unwrap();
+        assert!((back.geometric_mean_ratio * h.geometric_mean_ratio - 1.0).abs() < 1e-12);
+        assert_eq!(back.wins, 1);
+        assert_eq!(
+            head_to_head(&[vec![Some(0.0), Some(1.0)], vec![None, Some(1.0)]], 0, 1),
+            None
+        );
+    }
 
     #[test]
     fn modes_parse_with_and_without_the_motion_check_and_keep_their_names() {
