@@ -17,25 +17,29 @@ fn default_sigpipe() {
     }
 }
 
-/// Keep freed memory in the process. glibc hands every freed block above its mmap threshold
-/// (128 KiB at first) back to the kernel and maps fresh pages, zeroed by the kernel on first
-/// touch, for the next: the detector's activations, allocated and freed every frame, cost ~1,300
-/// page faults (5 MB of zeroing) per 320x256 detection, and a training step ~50,000. With the
-/// threshold at glibc's maximum (32 MiB) and trimming only above 256 MiB free, those blocks are
-/// reused from the heap (the process keeps its peak size, which it reaches every frame anyway).
-#[cfg(all(target_os = "linux", target_env = "gnu"))]
+/// The allocator: mimalloc, told never to return freed memory to the kernel. With glibc's
+/// malloc every freed block above its mmap threshold went back to the kernel, and the next one
+/// came as fresh pages, zeroed by the kernel on first touch: a training step (GY, batch 16 at
+/// 320) took ~170,000 page faults, ~8% of its CPU, because glibc caps the threshold at 32 MiB and
+/// a batch's activations are larger; the detector's per-frame tensors ~1,300 per frame before
+/// the threshold was raised. mimalloc keeps them, as long as it does not purge freed pages
+/// (by default it does a second after they are freed: a step still took ~17,000 faults). The process keeps its
+/// peak size, which it reaches every frame or step anyway. docs/BENCHMARKS.md has the figures.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// `mi_option_purge_delay` in mimalloc.h's `mi_option_e` (v2 and v3; the crate builds v3);
+/// the Rust bindings do not name it. `purge_delay_is_option_15` checks the index against its documented default.
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
 fn keep_freed_memory() {
-    // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
-    }
+    // SAFETY: mi_option_set only sets an allocator parameter (-1: never purge).
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
 }
 
 fn main() {
     #[cfg(unix)]
     default_sigpipe();
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
     keep_freed_memory();
     let cli = cli::Cli::parse();
     let result = match cli.command {
@@ -71,4 +75,23 @@ fn one_line(err: &anyhow::Error) -> String {
         line.push_str(&text);
     }
     line.replace('\n', " ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The index of `mi_option_purge_delay` (the bindings do not name it): v3's default for it
+    /// (1000 ms, src/options.c; its neighbours' are 1 and 0), then the setting takes.
+    #[test]
+    fn purge_delay_is_option_15() {
+        // SAFETY: reading and setting allocator parameters.
+        unsafe {
+            if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
+                assert_eq!(libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY), 1000);
+            }
+            keep_freed_memory();
+            assert_eq!(libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY), -1);
+        }
+    }
 }
