@@ -234,7 +234,7 @@ fn bad_datasets_are_reported_not_panicked_on() {
 }
 
 /// The shipped model on a validation set from seeds it never saw. The goal is an
-/// mAP@0.5 of at least 0.90; the shipped model reaches ~0.76 (docs/BENCHMARKS.md, 300 unseen
+/// mAP@0.5 of at least 0.90; the shipped model reaches ~0.78 (docs/BENCHMARKS.md, 300 unseen
 /// images), so this is a regression guard at its level, not the goal.
 #[test]
 fn the_shipped_model_generalises_to_unseen_seeds() {
@@ -268,7 +268,7 @@ fn the_shipped_model_generalises_to_unseen_seeds() {
     ok(&v);
     let j: Value = serde_json::from_slice(&v.stdout).unwrap();
     let map50 = j["map50"].as_f64().unwrap();
-    // 0.772 on these 108 images with the shipped model (fine-tuned to patterned shirts); the
-    // 52-epoch model before it: 0.758 on the plain-shirted images, 0.741 on these.
+    // 0.802 on these 108 images with the shipped model (0.772 for the one before it, fine-tuned
+    // 11 epochs to patterned shirts; 0.741 for the 52-epoch model).
     assert!(map50 >= 0.72, "mAP@0.5 {map50} on unseen seeds: {j}");
 }
