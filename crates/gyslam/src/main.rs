@@ -20,16 +20,18 @@ fn default_sigpipe() {
 /// The allocator: mimalloc, told never to return freed memory to the kernel. With glibc's
 /// malloc every freed block above its mmap threshold went back to the kernel, and the next one
 /// came as fresh pages, zeroed by the kernel on first touch: a training step (GY, batch 16 at
-/// 320) took ~170,000 page faults, ~8% of its CPU, because glibc caps the threshold at 32 MiB and
-/// a batch's activations are larger; the detector's per-frame tensors ~1,300 per frame before
-/// the threshold was raised. mimalloc keeps them, as long as it does not purge freed pages
-/// (by default it does a second after they are freed: a step still took ~17,000 faults). The process keeps its
-/// peak size, which it reaches every frame or step anyway. docs/BENCHMARKS.md has the figures.
+/// 320) took ~170,000 page faults, ~8% of its CPU, because glibc caps the threshold at 32 MiB
+/// and a batch's activations are larger; the detector's per-frame tensors ~1,300 per frame
+/// before the threshold was raised. mimalloc keeps them, as long as it does not purge freed
+/// pages (by default it does a second after they are freed: a step still took ~17,000 faults).
+/// The process keeps its peak size, which it reaches every frame or step anyway.
+/// docs/BENCHMARKS.md has the figures.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// `mi_option_purge_delay` in mimalloc.h's `mi_option_e` (v2 and v3; the crate builds v3);
-/// the Rust bindings do not name it. `purge_delay_is_option_15` checks the index against its documented default.
+/// the Rust bindings do not name it. `purge_delay_is_option_15` checks the index against the
+/// option's default.
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
 fn keep_freed_memory() {

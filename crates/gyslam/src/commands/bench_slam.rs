@@ -384,6 +384,12 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
                     .collect()
             })
             .collect();
+        // Every ordered pair once; the Markdown matrix and the long-form CSV both read it.
+        let pairs: Vec<(usize, usize, HeadToHead)> = (0..modes.len())
+            .flat_map(|a| (0..modes.len()).map(move |b| (a, b)))
+            .filter(|(a, b)| a != b)
+            .filter_map(|(a, b)| Some((a, b, head_to_head(&ate, a, b)?)))
+            .collect();
         let mut header = vec!["mode".to_string()];
         header.extend(modes.iter().map(|m| format!("vs {}", m.name())));
         let rows: Vec<Vec<String>> = modes
@@ -392,8 +398,8 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
             .map(|(a, m)| {
                 let mut row = vec![m.name()];
                 row.extend(
-                    (0..modes.len()).map(|b| match (a != b).then(|| head_to_head(&ate, a, b)).flatten() {
-                        Some(h) => format!("{:.3} ({}/{})", h.geometric_mean_ratio, h.wins, h.sequences),
+                    (0..modes.len()).map(|b| match pairs.iter().find(|&&(x, y, _)| (x, y) == (a, b)) {
+                        Some((_, _, h)) => format!("{:.3} ({}/{})", h.geometric_mean_ratio, h.wins, h.sequences),
                         None => "-".to_string(),
                     }),
                 );
@@ -416,18 +422,16 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
         let csv_header: Vec<String> = ["mode", "against", "geometric_mean_ate_ratio", "wins", "sequences"]
             .map(String::from)
             .to_vec();
-        let csv_rows: Vec<Vec<String>> = (0..modes.len())
-            .flat_map(|a| (0..modes.len()).map(move |b| (a, b)))
-            .filter(|(a, b)| a != b)
-            .filter_map(|(a, b)| {
-                let h = head_to_head(&ate, a, b)?;
-                Some(vec![
-                    modes[a].name(),
-                    modes[b].name(),
+        let csv_rows: Vec<Vec<String>> = pairs
+            .iter()
+            .map(|(a, b, h)| {
+                vec![
+                    modes[*a].name(),
+                    modes[*b].name(),
                     format!("{:.4}", h.geometric_mean_ratio),
                     h.wins.to_string(),
                     h.sequences.to_string(),
-                ])
+                ]
             })
             .collect();
         write_csv(&args.out.join("across_sequences.csv"), &csv_header, &csv_rows)?;
