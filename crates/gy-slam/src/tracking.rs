@@ -30,7 +30,9 @@ pub struct TrackingParams {
     pub motion_window: f64,
     /// Search window factor of the local map search (ORB-SLAM: 3 for RGB-D).
     pub local_window: f64,
-    /// Frames of failed tracking after which a new map is started.
+    /// Frames of failed tracking after which a new map is started: ORB-SLAM3's 3 s of
+    /// relocalisation attempts for visual-only sensors (its `RECENTLY_LOST` state), long enough
+    /// for a person who fills the view for a moment to step out of it again.
     pub lost_frames_before_new_map: u64,
     /// The geometric motion check of keypoints ([`crate::motion_check`]; beyond ORB-SLAM),
     /// used by [`Tracker::track_checked`]; `None`: off.
@@ -47,7 +49,7 @@ impl TrackingParams {
             min_init_keypoints: 500,
             motion_window: 15.0,
             local_window: 3.0,
-            lost_frames_before_new_map: fps.round().max(1.0) as u64,
+            lost_frames_before_new_map: (3.0 * fps).round().max(1.0) as u64,
             motion_check: None,
             report_inlier_pixels: false,
         }

@@ -216,7 +216,7 @@ fn after_black_frames_tracking_relocalises_in_the_same_map() {
     simulate(&seq, "xyz", 150);
     let rgb: Vec<String> = files(&seq, "rgb.txt");
     // Half a second of black frames (lens covered): tracking is lost, then must come back by
-    // relocalisation (well inside the one second after which a new map would start).
+    // relocalisation (well inside the three seconds after which a new map would start).
     for name in &rgb[70..85] {
         image::RgbImage::new(640, 480).save(seq.join(name)).unwrap();
     }
@@ -228,6 +228,48 @@ fn after_black_frames_tracking_relocalises_in_the_same_map() {
     assert_eq!(s["tracked"], 135, "{s}");
     let rmse = ate(&seq, &out);
     assert!(rmse < 0.01, "ATE RMSE {rmse} m");
+}
+
+#[test]
+fn after_three_seconds_in_an_unknown_place_a_new_map_is_started() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, elsewhere, out) = (
+        tmp.path().join("seq"),
+        tmp.path().join("elsewhere"),
+        tmp.path().join("out"),
+    );
+    simulate(&seq, "xyz", 170);
+    // From frame 60 on, the plant factory instead of the room (same timestamps, so the same
+    // file names): relocalisation against the room's map cannot succeed, and after ORB-SLAM3's
+    // 3 s (90 frames) of trying, tracking goes on in a second map.
+    let r = gyslam(&[
+        "sim",
+        "--scene",
+        "plant-factory",
+        "--camera",
+        "xyz",
+        "--agents",
+        "none",
+        "--frames",
+        "170",
+        "--seed",
+        "3",
+        "--out",
+        elsewhere.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for list in ["rgb.txt", "depth.txt"] {
+        assert_eq!(files(&seq, list), files(&elsewhere, list));
+        for name in &files(&seq, list)[60..] {
+            std::fs::copy(elsewhere.join(name), seq.join(name)).unwrap();
+        }
+    }
+    let r = run_in(&seq, &out, &["--sequential"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&out);
+    assert_eq!(s["maps"], 2, "{s}");
+    assert_eq!(s["lost"], 90, "{s}");
+    assert_eq!(s["tracked"], 80, "{s}");
 }
 
 #[test]
