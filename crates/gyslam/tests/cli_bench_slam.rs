@@ -122,6 +122,33 @@ fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
     let wins = ratios.iter().filter(|&&r| r < 1.0).count();
     assert_eq!((f[3], f[4]), (wins.to_string().as_str(), "2"), "{across}");
     assert_eq!(across.lines().count(), 3, "two ordered pairs: {across}");
+    // The runs' spread: one run, so its median is Table 7's figure; and one rank test per
+    // sequence (box against none), which one run a side cannot make significant.
+    let spread = std::fs::read_to_string(report.join("ate_spread.csv")).unwrap();
+    assert_eq!(spread.lines().count(), 1 + 4, "{spread}");
+    let half_box = spread
+        .lines()
+        .find(|l| l.starts_with("walk_half,box,1,"))
+        .expect("walk_half box");
+    let median: f64 = half_box.split(',').nth(3).unwrap().parse().unwrap();
+    assert!((median - box_rmse).abs() < 1e-5, "{half_box} vs {box_rmse}");
+    let tests = std::fs::read_to_string(report.join("ate_rank_tests.csv")).unwrap();
+    assert_eq!(
+        tests.lines().next(),
+        Some("sequence,mode,against,median_ratio,u,p,verdict")
+    );
+    assert_eq!(tests.lines().count(), 1 + 2, "{tests}");
+    assert!(
+        tests
+            .lines()
+            .skip(1)
+            .all(|l| l.contains(",box,none,") && l.ends_with(",1.0000,within the spread")),
+        "{tests}"
+    );
+    assert!(
+        md.contains("ATE RMSE over the runs (mm)") && md.contains("smallest p the test can give is 1.0000"),
+        "{md}"
+    );
 }
 
 #[test]

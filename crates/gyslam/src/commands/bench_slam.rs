@@ -4,7 +4,9 @@
 //! check as well) and evaluated as evo would (ATE: APE with SE(3) alignment; RPE:
 //! consecutive frames, no alignment, translation and rotation). Writes REPORT_DIR/report.md
 //! (Tables 7, 8, 9 and 12 in the paper's layout), one CSV per table, runs.csv with every run,
-//! and an ATE plot per sequence and mode.
+//! and an ATE plot per sequence and mode; beyond the paper, every mode against every other over
+//! the suite (across_sequences.csv) and per sequence over the runs (ate_spread.csv,
+//! ate_rank_tests.csv: `bench_slam_spread`).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -15,6 +17,7 @@ use gy_eval::{Alignment, ApeOptions, EvalResult, PoseRelation, RpeOptions};
 use gy_io::{StampOrder, Trajectory};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::bench_slam_spread::{smallest_p, RankTest, Spread};
 use super::moving_inliers::MovingInlierStats;
 use super::run::{median, run_sequence, MsPerFrame};
 use super::run_detections::DynamicFilter;
@@ -436,6 +439,7 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
             .collect();
         write_csv(&args.out.join("across_sequences.csv"), &csv_header, &csv_rows)?;
     }
+    write_spread(&mut md, args, modes, &sequences, cells)?;
     // Table 12: per-stage time.
     let header: Vec<String> = [
         "sequence",
@@ -551,6 +555,108 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
     let path = args.out.join("report.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(md)
+}
+
+/// Beyond the paper: the runs' spread of ATE RMSE per sequence and mode, and each later mode
+/// against each earlier one by a rank test over the runs (`bench_slam_spread`). Tables in
+/// millimetres; ate_spread.csv and ate_rank_tests.csv in metres, long form.
+fn write_spread(
+    md: &mut String,
+    args: &BenchSlamArgs,
+    modes: &[Mode],
+    sequences: &[&str],
+    cells: &[Cell],
+) -> Result<()> {
+    let ate_of = |s: &str, m: Mode| -> Option<Vec<f64>> {
+        cells
+            .iter()
+            .find(|c| c.sequence == s && c.mode == m)
+            .map(|c| c.runs.iter().map(|r| r.ate_rmse).collect())
+    };
+    let pairs: Vec<(usize, usize)> = (0..modes.len())
+        .flat_map(|later| (0..later).map(move |earlier| (later, earlier)))
+        .collect();
+    let mut header = vec!["sequence".to_string()];
+    header.extend(modes.iter().map(|m| m.name()));
+    header.extend(
+        pairs
+            .iter()
+            .map(|&(a, b)| format!("{} vs {}", modes[a].name(), modes[b].name())),
+    );
+    let (mut rows, mut spread_rows, mut test_rows) = (Vec::new(), Vec::new(), Vec::new());
+    for &s in sequences {
+        let mut row = vec![s.to_string()];
+        for &m in modes {
+            let spread = ate_of(s, m).and_then(|v| Some((v.len(), Spread::of(&v)?)));
+            row.push(match spread {
+                Some((n, sp)) => {
+                    spread_rows.push(vec![
+                        s.to_string(),
+                        m.name(),
+                        n.to_string(),
+                        format!("{:.6}", sp.median),
+                        format!("{:.6}", sp.min),
+                        format!("{:.6}", sp.max),
+                    ]);
+                    format!("{:.2} [{:.2}-{:.2}]", sp.median * 1e3, sp.min * 1e3, sp.max * 1e3)
+                }
+                None => "-".to_string(),
+            });
+        }
+        for &(a, b) in &pairs {
+            let (Some(va), Some(vb)) = (ate_of(s, modes[a]), ate_of(s, modes[b])) else {
+                row.push("-".to_string());
+                continue;
+            };
+            let Some(t) = RankTest::of(&va, &vb) else {
+                row.push("-".to_string());
+                continue;
+            };
+            let verdict = t.verdict(va.len(), vb.len());
+            test_rows.push(vec![
+                s.to_string(),
+                modes[a].name(),
+                modes[b].name(),
+                format!("{:.4}", t.median_ratio),
+                format!("{}", t.u),
+                format!("{:.4}", t.p),
+                verdict.to_string(),
+            ]);
+            let text = format!("{:.2}x, p {:.3}", t.median_ratio, t.p);
+            row.push(if verdict == "within the spread" {
+                text
+            } else {
+                format!("**{text}, {verdict}**")
+            });
+        }
+        rows.push(row);
+    }
+    write_table(
+        md,
+        "ATE RMSE over the runs (mm): median [min-max], and each mode against each other",
+        &header,
+        &rows,
+    )?;
+    writeln!(
+        md,
+        "\"A vs B\": A's median over B's, and the two-sided p of the Mann-Whitney U test over the runs \
+         (bold: p < {}, A lower or higher than B by more than the runs' spread). With {} runs a side \
+         the smallest p the test can give is {:.4}.\n",
+        super::bench_slam_spread::SIGNIFICANCE,
+        args.runs,
+        smallest_p(args.runs, args.runs)
+    )?;
+    write_csv(
+        &args.out.join("ate_spread.csv"),
+        &["sequence", "mode", "runs", "median", "min", "max"].map(String::from),
+        &spread_rows,
+    )?;
+    write_csv(
+        &args.out.join("ate_rank_tests.csv"),
+        &["sequence", "mode", "against", "median_ratio", "u", "p", "verdict"].map(String::from),
+        &test_rows,
+    )?;
+    Ok(())
 }
 
 fn write_table(md: &mut String, title: &str, header: &[String], rows: &[Vec<String>]) -> std::fmt::Result {

@@ -1,6 +1,7 @@
 pub mod bench;
 pub mod bench_dense;
 pub mod bench_slam;
+pub mod bench_slam_spread;
 pub mod bench_train;
 pub mod cloud;
 pub mod demo;
