@@ -29,18 +29,11 @@ impl Spread {
         if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        let mut sorted = values.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let mid = sorted.len() / 2;
-        let median = if sorted.len() % 2 == 1 {
-            sorted[mid]
-        } else {
-            (sorted[mid - 1] + sorted[mid]) / 2.0
-        };
+        let stats = gy_eval::Statistics::from_errors(values);
         Some(Spread {
-            median,
-            min: sorted[0],
-            max: sorted[sorted.len() - 1],
+            median: stats.median,
+            min: stats.min,
+            max: stats.max,
         })
     }
 }
