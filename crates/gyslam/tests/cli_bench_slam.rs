@@ -149,6 +149,9 @@ fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
         md.contains("ATE RMSE over the runs (mm)") && md.contains("smallest p the test can give is 1.0000"),
         "{md}"
     );
+    // Its picture: every run of the two sequences and two modes.
+    let png = image::open(report.join("ate_spread.png")).expect("ate_spread.png");
+    assert!(png.width() >= 640 && png.height() > 400);
 }
 
 #[test]

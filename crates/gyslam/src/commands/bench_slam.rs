@@ -6,7 +6,7 @@
 //! (Tables 7, 8, 9 and 12 in the paper's layout), one CSV per table, runs.csv with every run,
 //! and an ATE plot per sequence and mode; beyond the paper, every mode against every other over
 //! the suite (across_sequences.csv) and per sequence over the runs (ate_spread.csv,
-//! ate_rank_tests.csv: `bench_slam_spread`).
+//! ate_rank_tests.csv: `bench_slam_spread`; every run in ate_spread.png).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -18,6 +18,7 @@ use gy_io::{StampOrder, Trajectory};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::bench_slam_spread::{smallest_p, RankTest, Spread};
+use super::bench_slam_spread_plot::{plot_spread, SequenceRuns};
 use super::moving_inliers::MovingInlierStats;
 use super::run::{median, run_sequence, MsPerFrame};
 use super::run_detections::DynamicFilter;
@@ -656,6 +657,15 @@ fn write_spread(
         &["sequence", "mode", "against", "median_ratio", "u", "p", "verdict"].map(String::from),
         &test_rows,
     )?;
+    let runs: Vec<SequenceRuns> = sequences
+        .iter()
+        .map(|&s| SequenceRuns {
+            sequence: s.to_string(),
+            modes: modes.iter().filter_map(|&m| Some((m.name(), ate_of(s, m)?))).collect(),
+        })
+        .collect();
+    plot_spread(&runs, &args.out.join("ate_spread.png"))?;
+    writeln!(md, "Every run's ATE RMSE: `ate_spread.png`.\n")?;
     Ok(())
 }
 

@@ -2,6 +2,7 @@ pub mod bench;
 pub mod bench_dense;
 pub mod bench_slam;
 pub mod bench_slam_spread;
+mod bench_slam_spread_plot;
 pub mod bench_train;
 pub mod cloud;
 pub mod demo;
