@@ -13,7 +13,7 @@ pub struct SequenceRuns {
     pub modes: Vec<(String, Vec<f64>)>,
 }
 
-/// Colours of the modes in the order given (plotters' palette, readable on white).
+/// Colours of the modes in the order given (matplotlib's tab10, readable on white).
 fn mode_colour(k: usize) -> RGBColor {
     const COLOURS: [RGBColor; 6] = [
         RGBColor(214, 39, 40),
