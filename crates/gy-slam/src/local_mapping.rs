@@ -63,17 +63,29 @@ impl LocalMapping {
 
     /// Everything for one keyframe, in line (the map stays borrowed throughout).
     pub fn process(&mut self, map: &mut Map, keyframe: KeyFrameId, rig: &Rig) {
-        let mut ba = self.before_adjustment(map, keyframe, rig);
+        let mut ba = self.before_adjustment(map, keyframe, rig, false);
         if let Some(ba) = &mut ba {
             ba.optimise(rig);
         }
-        self.after_adjustment(map, keyframe, ba, rig);
+        self.after_adjustment(map, keyframe, ba, rig, false);
     }
 
     /// The first half of [`LocalMapping::process`], under the map's lock: point upkeep,
     /// covisibility, culling, triangulation and fusion; returns the local bundle adjustment
     /// to run, which needs no lock (its problem is a copy).
-    pub fn before_adjustment(&mut self, map: &mut Map, keyframe: KeyFrameId, rig: &Rig) -> Option<LocalBa> {
+    ///
+    /// `catching_up`: more keyframes wait behind this one. As ORB-SLAM3's `LocalMapping::Run`
+    /// (`if(!CheckNewKeyFrames())`), fusion and the bundle adjustment are then left to the
+    /// last keyframe of the backlog (whose window holds these keyframes too), so that a
+    /// mapping thread that fell behind (detection on both cores) catches up in one step instead
+    /// of adjusting every queued keyframe's window in turn while tracking waits for new points.
+    pub fn before_adjustment(
+        &mut self,
+        map: &mut Map,
+        keyframe: KeyFrameId,
+        rig: &Rig,
+        catching_up: bool,
+    ) -> Option<LocalBa> {
         let kf = map.keyframe(keyframe)?;
         let points: Vec<(usize, MapPointId)> = kf
             .points
@@ -96,9 +108,11 @@ impl LocalMapping {
             let created = crate::triangulation::create_new_points(map, keyframe, rig);
             self.triangulated += created.len();
             self.recent.extend(created);
-            self.fused += crate::fusion::search_in_neighbours(map, keyframe, rig);
+            if !catching_up {
+                self.fused += crate::fusion::search_in_neighbours(map, keyframe, rig);
+            }
         }
-        if self.options.bundle_adjust && map.keyframe_count() > 2 {
+        if self.options.bundle_adjust && !catching_up && map.keyframe_count() > 2 {
             LocalBa::prepare(map, keyframe, rig)
         } else {
             None
@@ -106,12 +120,20 @@ impl LocalMapping {
     }
 
     /// The second half, under the lock again: the adjustment's results written back (to what
-    /// still exists), then keyframe culling.
-    pub fn after_adjustment(&mut self, map: &mut Map, keyframe: KeyFrameId, ba: Option<LocalBa>, rig: &Rig) {
+    /// still exists), then keyframe culling (which ORB-SLAM3 also leaves to the backlog's last
+    /// keyframe: `catching_up` as in [`LocalMapping::before_adjustment`]).
+    pub fn after_adjustment(
+        &mut self,
+        map: &mut Map,
+        keyframe: KeyFrameId,
+        ba: Option<LocalBa>,
+        rig: &Rig,
+        catching_up: bool,
+    ) {
         if let Some(ba) = ba {
             self.ba_outliers += ba.apply(map, rig);
         }
-        if map.keyframe(keyframe).is_some() {
+        if !catching_up && map.keyframe(keyframe).is_some() {
             self.cull_keyframes(map, keyframe, rig);
         }
     }

@@ -31,6 +31,9 @@ pub struct MappingStats {
     pub ba_outliers: usize,
     /// Keyframes dropped because their map was replaced before they were processed.
     pub stale: usize,
+    /// Keyframes processed while more waited, whose fusion, bundle adjustment and keyframe
+    /// culling were left to the backlog's last keyframe (ORB-SLAM3's `CheckNewKeyFrames`).
+    pub adjustments_deferred: usize,
 }
 
 impl MappingStats {
@@ -87,18 +90,23 @@ impl Mapper {
                 let lock = || map.write().unwrap_or_else(|poisoned| poisoned.into_inner());
                 for (message_epoch, keyframe) in rx {
                     // `None`: the keyframe's map is gone; `Some(adjustment)`: its first half ran.
-                    let started = {
+                    let (catching_up, started) = {
                         let mut map = lock();
+                        // This keyframe is counted in `left` until it is done: more than one
+                        // means a backlog, which ORB-SLAM3 works off without fusion and
+                        // adjustment. Read under the lock, as late as it can be.
+                        let catching_up = left.load(Ordering::Acquire) > 1;
                         if map.epoch != message_epoch {
                             stats.stale += 1;
-                            None
+                            (catching_up, None)
                         } else {
                             if epoch != message_epoch {
                                 stats.add(&current);
                                 current = LocalMapping::new(options);
                                 epoch = message_epoch;
                             }
-                            Some(current.before_adjustment(&mut map, keyframe, &rig))
+                            let adjustment = current.before_adjustment(&mut map, keyframe, &rig, catching_up);
+                            (catching_up, Some(adjustment))
                         }
                     };
                     if let Some(mut adjustment) = started {
@@ -109,8 +117,9 @@ impl Mapper {
                         }
                         let mut map = lock();
                         if map.epoch == message_epoch {
-                            current.after_adjustment(&mut map, keyframe, adjustment, &rig);
+                            current.after_adjustment(&mut map, keyframe, adjustment, &rig, catching_up);
                             stats.keyframes_processed += 1;
+                            stats.adjustments_deferred += usize::from(catching_up);
                         } else {
                             stats.stale += 1;
                         }
@@ -186,5 +195,31 @@ impl Drop for Mapper {
     fn drop(&mut self) {
         // Never leave the thread behind (it exits when the queue closes).
         self.finish();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Keyframes that queue up while the map is locked are worked off as ORB-SLAM3 does: all
+    /// but the last of the backlog without fusion, adjustment and keyframe culling.
+    #[test]
+    fn a_backlog_leaves_the_adjustment_to_its_last_keyframe() {
+        let map: SharedMap = Arc::new(RwLock::new(Map::new(0)));
+        let rig = crate::rig::test_rig();
+        let mut mapper = Mapper::thread(LocalMappingOptions::default(), Arc::clone(&map), rig.clone());
+        {
+            // Tracking holds the map while three keyframes arrive.
+            let mut guard = map.write().unwrap();
+            for id in 0..3 {
+                mapper.keyframe(&mut guard, KeyFrameId(id), &rig);
+            }
+            assert_eq!(mapper.queued(), 3);
+        }
+        let stats = mapper.finish();
+        assert_eq!(stats.keyframes_processed, 3);
+        assert_eq!(stats.adjustments_deferred, 2);
+        assert_eq!(stats.stale, 0);
     }
 }

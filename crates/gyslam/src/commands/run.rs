@@ -231,6 +231,9 @@ struct LocalMappingStats {
     ba_outliers: usize,
     /// Keyframes whose map was replaced (tracking lost) before local mapping reached them.
     stale: usize,
+    /// Keyframes local mapping reached while more waited: their fusion, bundle adjustment and
+    /// keyframe culling were left to the last of the backlog, as ORB-SLAM3 does.
+    adjustments_deferred: usize,
 }
 
 #[derive(Serialize)]
@@ -529,6 +532,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
             culled_keyframes: mapping.culled_keyframes,
             ba_outliers: mapping.ba_outliers,
             stale: mapping.stale,
+            adjustments_deferred: mapping.adjustments_deferred,
         },
         ms_per_frame: MsPerFrame {
             load: median(&mut load_ms),
