@@ -585,10 +585,13 @@ fn write_spread(
             .map(|&(a, b)| format!("{} vs {}", modes[a].name(), modes[b].name())),
     );
     let (mut rows, mut spread_rows, mut test_rows) = (Vec::new(), Vec::new(), Vec::new());
+    let mut runs: Vec<SequenceRuns> = Vec::new();
     for &s in sequences {
+        // Each mode's runs of this sequence, once for the table, the tests and the plot.
+        let ates: Vec<Option<Vec<f64>>> = modes.iter().map(|&m| ate_of(s, m)).collect();
         let mut row = vec![s.to_string()];
-        for &m in modes {
-            let spread = ate_of(s, m).and_then(|v| Some((v.len(), Spread::of(&v)?)));
+        for (&m, ate) in modes.iter().zip(&ates) {
+            let spread = ate.as_ref().and_then(|v| Some((v.len(), Spread::of(v)?)));
             row.push(match spread {
                 Some((n, sp)) => {
                     spread_rows.push(vec![
@@ -605,11 +608,11 @@ fn write_spread(
             });
         }
         for &(a, b) in &pairs {
-            let (Some(va), Some(vb)) = (ate_of(s, modes[a]), ate_of(s, modes[b])) else {
+            let (Some(va), Some(vb)) = (&ates[a], &ates[b]) else {
                 row.push("-".to_string());
                 continue;
             };
-            let Some(t) = RankTest::of(&va, &vb) else {
+            let Some(t) = RankTest::of(va, vb) else {
                 row.push("-".to_string());
                 continue;
             };
@@ -631,6 +634,14 @@ fn write_spread(
             });
         }
         rows.push(row);
+        runs.push(SequenceRuns {
+            sequence: s.to_string(),
+            modes: modes
+                .iter()
+                .zip(ates)
+                .filter_map(|(m, ate)| Some((m.name(), ate?)))
+                .collect(),
+        });
     }
     write_table(
         md,
@@ -657,13 +668,6 @@ fn write_spread(
         &["sequence", "mode", "against", "median_ratio", "u", "p", "verdict"].map(String::from),
         &test_rows,
     )?;
-    let runs: Vec<SequenceRuns> = sequences
-        .iter()
-        .map(|&s| SequenceRuns {
-            sequence: s.to_string(),
-            modes: modes.iter().filter_map(|&m| Some((m.name(), ate_of(s, m)?))).collect(),
-        })
-        .collect();
     plot_spread(&runs, &args.out.join("ate_spread.png"))?;
     writeln!(md, "Every run's ATE RMSE: `ate_spread.png`.\n")?;
     Ok(())
