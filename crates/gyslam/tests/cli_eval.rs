@@ -220,6 +220,7 @@ fn bad_input_exits_2_with_one_line() {
         &["eval", "ape", &still, &still, "-a"],
         "alignment failed: degenerate covariance rank",
     );
+    assert_bad_input(&["eval", "ape", &still, &still, "-a"], "--align-origin");
     assert_bad_input(
         &["eval", "rpe", &good, &good, "--delta", "10"],
         "produced an empty index list",

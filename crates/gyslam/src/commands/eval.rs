@@ -70,7 +70,7 @@ fn ape(args: ApeArgs) -> Result<()> {
         },
         relation: relation(c.relation),
     };
-    let result = gy_eval::ape(&reference, &estimate, &opts).context("APE")?;
+    let result = with_alignment_hint(gy_eval::ape(&reference, &estimate, &opts), "APE")?;
     finish(&result, c, &estimate)
 }
 
@@ -94,8 +94,21 @@ fn rpe(args: RpeArgs) -> Result<()> {
         pairs_from_reference: args.pairs_from_reference,
         ..RpeOptions::default()
     };
-    let result = gy_eval::rpe(&reference, &estimate, &opts).context("RPE")?;
+    let result = with_alignment_hint(gy_eval::rpe(&reference, &estimate, &opts), "RPE")?;
     finish(&result, c, &estimate)
+}
+
+/// `what`'s error, with the way out where the alignment is degenerate: the camera centres of a
+/// straight drive or of a rotation on the spot (TUM's rpy) do not determine a rotation, and
+/// evo's answer is the same, aligning the first poses instead.
+fn with_alignment_hint(r: Result<EvalResult, gy_eval::EvalError>, what: &str) -> Result<EvalResult> {
+    match r {
+        Err(e @ gy_eval::EvalError::Alignment(_)) => Err(anyhow::Error::new(e).context(format!(
+            "{what}: the positions (a straight line, a rotation on the spot) do not determine an \
+             SE(3) alignment; align the first poses with --align-origin (evo's --align_origin)"
+        ))),
+        r => r.with_context(|| what.to_string()),
+    }
 }
 
 /// Print the result and write the optional plot and aligned trajectory.
