@@ -58,16 +58,21 @@ fn sync_options(c: &CommonEvalArgs) -> Result<SyncOptions> {
     })
 }
 
+/// The alignment the flags ask for (`--align-origin` takes precedence over `-a` / `-s`).
+fn alignment(c: &CommonEvalArgs) -> Alignment {
+    if c.align_origin {
+        Alignment::Origin
+    } else {
+        Alignment::from_flags(c.align, c.correct_scale)
+    }
+}
+
 fn ape(args: ApeArgs) -> Result<()> {
     let c = &args.common;
     let (reference, estimate) = read_pair(&c.reference, &c.estimate)?;
     let opts = ApeOptions {
         sync: sync_options(c)?,
-        alignment: if c.align_origin {
-            Alignment::Origin
-        } else {
-            Alignment::from_flags(c.align, c.correct_scale)
-        },
+        alignment: alignment(c),
         relation: relation(c.relation),
     };
     let result = with_alignment_hint(gy_eval::ape(&reference, &estimate, &opts), "APE")?;
@@ -79,11 +84,7 @@ fn rpe(args: RpeArgs) -> Result<()> {
     let (reference, estimate) = read_pair(&c.reference, &c.estimate)?;
     let opts = RpeOptions {
         sync: sync_options(c)?,
-        alignment: if c.align_origin {
-            Alignment::Origin
-        } else {
-            Alignment::from_flags(c.align, c.correct_scale)
-        },
+        alignment: alignment(c),
         relation: relation(c.relation),
         delta: args.delta,
         delta_unit: match args.delta_unit {
