@@ -255,7 +255,8 @@ pub enum DynamicFilter {
     /// GY-SLAM's method: no feature is extracted inside a box.
     Box,
     /// Inside a box, only the object is dropped: features clearly behind its depth (the
-    /// background seen around a person) are kept.
+    /// background seen around a person) are kept, except in the box's bottom quarter (legs and
+    /// feet, at the floor's depth).
     BoxDepth,
     /// As `box`, but boxes whose content has not moved (checked by geometry against an earlier
     /// frame) are not masked: a person sitting still helps tracking.
@@ -276,8 +277,20 @@ impl DynamicFilter {
 /// reads a 31-pixel patch, so a corner next to a person partly describes the person.
 pub const SILHOUETTE_MARGIN: usize = 10;
 
+/// The bottom share of every dynamic box that `BoxDepth` masks whole, whatever its depth: a
+/// person's lower legs and feet. Depth cannot separate them: they stand at the floor's depth,
+/// and a seated person's shins lie 0.5-0.75 m behind the knees, past the object depth and cut
+/// off from the body by the chair's seat. Let through, they were all of box-depth's inliers on
+/// people with exact boxes (suite sitting halfsphere: 2,065, every one in the bottom fifth of a
+/// box), more than `box` keeps; and a seated person moves them when standing up (a 2-cm jump of
+/// one frame, traced to one shin corner matched at four pyramid levels). With this share, the
+/// inliers on people fall below `box`'s on 21 of 22 sitting sequences, ATE unchanged
+/// (docs/BENCHMARKS.md).
+pub const FEET_SHARE: f32 = 0.25;
+
 /// `BoxDepth`'s mask: inside each box, the object's pixels (not clearly behind its depth, or
-/// without depth) grown by [`SILHOUETTE_MARGIN`] but not beyond the boxes; the background seen
+/// without depth) and the box's bottom [`FEET_SHARE`], grown by [`SILHOUETTE_MARGIN`] but not
+/// beyond the boxes; the background seen
 /// around the object stays open. Masking before extraction lets the extractor spend its
 /// feature budget on what is left. `None` without boxes.
 ///
@@ -298,9 +311,10 @@ pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, u
             (b[2].ceil().max(0.0) as usize).min(width),
             (b[3].ceil().max(0.0) as usize).min(height),
         );
+        let feet = ((b[3] - FEET_SHARE * (b[3] - b[1])).max(0.0) as usize).clamp(y0, y1);
         for y in y0..y1 {
             for x in x0..x1 {
-                if on_object(x as f32, y as f32, depth[y * width + x], boxes, &limits) {
+                if y >= feet || on_object(x as f32, y as f32, depth[y * width + x], boxes, &limits) {
                     object[y * width + x] = 1;
                 }
             }
@@ -370,13 +384,21 @@ mod tests {
             }
         }
         let mask = object_mask(&[[10.0, 0.0, 70.0, 40.0]], &depth, (w, h)).unwrap();
-        assert!(mask.forbidden(40.0, 20.0), "the person");
-        assert!(mask.forbidden(21.0, 20.0) && mask.forbidden(59.0, 20.0), "its rim");
+        assert!(mask.forbidden(40.0, 10.0), "the person");
+        assert!(mask.forbidden(21.0, 10.0) && mask.forbidden(59.0, 10.0), "its rim");
         assert!(
-            !mask.forbidden(18.0, 20.0) && !mask.forbidden(62.0, 20.0),
+            !mask.forbidden(18.0, 10.0) && !mask.forbidden(62.0, 10.0),
             "the wall behind"
         );
-        assert!(!mask.forbidden(75.0, 20.0), "outside the box");
+        assert!(!mask.forbidden(75.0, 10.0), "outside the box");
+        // The box's bottom quarter (rows 30..40), where legs stand at the floor's depth, is
+        // masked whole, and grown by the rim like the object.
+        assert!(
+            mask.forbidden(12.0, 35.0) && mask.forbidden(68.0, 31.0),
+            "the feet band"
+        );
+        assert!(mask.forbidden(12.0, 21.0) && !mask.forbidden(12.0, 19.0), "its rim");
+        assert!(!mask.forbidden(75.0, 35.0), "outside the box");
         // An object at the box's edge does not grow out of it: what lies outside the boxes
         // is open, as with `box`.
         let at_edge = object_mask(&[[30.0, 0.0, 50.0, 40.0]], &depth, (w, h)).unwrap();
