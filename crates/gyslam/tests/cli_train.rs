@@ -268,7 +268,8 @@ fn the_shipped_model_generalises_to_unseen_seeds() {
     ok(&v);
     let j: Value = serde_json::from_slice(&v.stdout).unwrap();
     let map50 = j["map50"].as_f64().unwrap();
-    // 0.818 on these 108 images with the shipped model (0.802 for the one before it, 0.772 for
-    // the one fine-tuned 11 epochs to patterned shirts; 0.741 for the 52-epoch model).
+    // 0.818 on these 108 images with the shipped model (0.818 for the one before it too, 0.802
+    // for the one before that, 0.772 for the one fine-tuned 11 epochs to patterned shirts;
+    // 0.741 for the 52-epoch model).
     assert!(map50 >= 0.72, "mAP@0.5 {map50} on unseen seeds: {j}");
 }
