@@ -290,9 +290,8 @@ pub const FEET_SHARE: f32 = 0.25;
 
 /// `BoxDepth`'s mask: inside each box, the object's pixels (not clearly behind its depth, or
 /// without depth) and the box's bottom [`FEET_SHARE`], grown by [`SILHOUETTE_MARGIN`] but not
-/// beyond the boxes; the background seen
-/// around the object stays open. Masking before extraction lets the extractor spend its
-/// feature budget on what is left. `None` without boxes.
+/// beyond the boxes; the background seen around the object stays open. Masking before
+/// extraction lets the extractor spend its feature budget on what is left. `None` without boxes.
 ///
 /// The mask is a subset of `box`'s on purpose: growing the object out of its box took the
 /// chairs and desk edges right around a seated person, the nearest static structure and so
