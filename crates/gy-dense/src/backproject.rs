@@ -11,7 +11,8 @@ use crate::dynamic::{background_limits, on_object};
 pub enum Masking {
     /// Every pixel in a box is dropped (GY-SLAM's method).
     WholeBox,
-    /// Only the object is dropped; background clearly behind it is kept.
+    /// Only the object and the box's bottom quarter (legs, at the floor's depth) are dropped;
+    /// background clearly behind the object is kept ([`crate::dynamic::on_object`]).
     BoxDepth,
 }
 
@@ -127,8 +128,11 @@ mod tests {
             ..BackProjection::default()
         };
         let (cloud, dynamic) = back_project(&image, &camera, &options);
-        assert_eq!(dynamic, 100, "the 10x10 object; the wall behind it in the box is kept");
-        assert_eq!(cloud.len(), w * h - 2 - 100);
+        // The 10x10 object (rows 10..20) and the box's bottom quarter (rows 18..22, where
+        // legs stand at the floor's depth: 4 x 22 pixels, 20 of them the object's); the wall
+        // behind the object higher in the box is kept.
+        assert_eq!(dynamic, 100 + 4 * 22 - 2 * 10);
+        assert_eq!(cloud.len(), w * h - 2 - 168);
         let p = cloud.points[cloud.len() - 1]; // pixel (39, 39) at 2 m
         assert!((p[0] - 0.38).abs() < 1e-6 && (p[1] - 0.38).abs() < 1e-6 && p[2] == 2.0);
         let whole = BackProjection {

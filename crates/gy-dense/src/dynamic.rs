@@ -65,12 +65,27 @@ pub fn background_limits(boxes: &[[f32; 4]], depth: &[f32], width: usize, height
         .collect()
 }
 
-/// Whether pixel (x, y) with depth `z` lies on a dynamic object: inside a box and not clearly
-/// behind its object (`limits` from [`background_limits`], or all `None` for whole boxes).
+/// The bottom share of every dynamic box that counts as object whatever its depth: a person's
+/// lower legs and feet. Depth cannot separate them: they stand at the floor's depth, and a
+/// seated person's shins lie 0.5-0.75 m behind the knees, past the object depth and cut off
+/// from the body by the chair's seat. Let through to SLAM, they were all of `box-depth`'s
+/// inliers on people with exact boxes (suite sitting halfsphere: 2,065, every one in the
+/// bottom fifth of a box), more than `box` keeps; and a seated person moves them when standing
+/// up (a 2-cm jump of one frame, traced to one shin corner matched at four pyramid levels).
+/// With this share, the inliers on people fall below `box`'s on 21 of 22 sitting sequences,
+/// ATE unchanged (docs/BENCHMARKS.md). The dense map's `box-depth` masking drops them too:
+/// walking feet would leave their trail on the floor.
+pub const FEET_SHARE: f32 = 0.25;
+
+/// Whether pixel (x, y) with depth `z` lies on a dynamic object: inside a box and either in
+/// its bottom [`FEET_SHARE`] or not clearly behind its object (`limits` from
+/// [`background_limits`], or all `None` for whole boxes).
 pub fn on_object(x: f32, y: f32, z: f32, boxes: &[[f32; 4]], limits: &[Option<f32>]) -> bool {
     boxes.iter().zip(limits).any(|(b, limit)| {
         let inside = x >= b[0] && x < b[2] && y >= b[1] && y < b[3];
-        inside && !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l))
+        // From the pixel row the band starts in (callers pass whole pixels).
+        let feet = y >= (b[3] - FEET_SHARE * (b[3] - b[1])).floor();
+        inside && (feet || !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l)))
     })
 }
 
@@ -99,6 +114,9 @@ mod tests {
         );
         assert!(!on_object(35.0, 5.0, 1.5, &b, &limits), "outside the box");
         assert!(on_object(25.0, 5.0, 4.0, &b, &[None]), "whole box");
+        // The bottom quarter (rows 30..40): the legs, at the floor's depth, are the object.
+        assert!(on_object(25.0, 31.0, 4.0, &b, &limits), "the feet band");
+        assert!(!on_object(25.0, 29.0, 4.0, &b, &limits), "above it");
     }
 
     #[test]

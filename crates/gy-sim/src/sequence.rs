@@ -462,6 +462,22 @@ impl World {
     }
 }
 
+/// `ORBextractor.nFeatures` of a 640x480 sequence's settings.yaml (TUM's files say 1000). The
+/// pose jitter on the simulator's textures averages down with the keypoint count (about the
+/// square-root law: 1.67 / 1.36 / 1.00 mm for 500 / 1000 / 2000 on a still empty room), and
+/// 1500 still fits the 33-ms frame budget on two cores with detection on every frame, where
+/// 2000 did not (34.5 ms). One sequential run of each of the suite's ten sequences, 1500
+/// against 1000: geometric means of the ATE ratio 0.79 (box-depth), 0.91 (box), 0.87 (no
+/// filter); docs/BENCHMARKS.md.
+pub const SIM_FEATURES: u32 = 1500;
+
+/// The feature budget for a `width` x `height` sequence: [`SIM_FEATURES`] per 640x480 of image
+/// area (the same keypoint density), never below TUM's 1000.
+pub fn sim_features(width: usize, height: usize) -> u32 {
+    let share = (width * height) as f64 / (640.0 * 480.0);
+    ((SIM_FEATURES as f64 * share).round() as u32).max(1000)
+}
+
 /// Instances with fewer visible pixels get no label (a few pixels are not detectable).
 pub const MIN_LABEL_PIXELS: usize = 30;
 
@@ -605,6 +621,7 @@ pub fn write_sequence(
     settings.camera = world.camera;
     settings.fps = config.fps;
     settings.depth_map_factor = DEPTH_FACTOR;
+    settings.orb.n_features = sim_features(config.width as usize, config.height as usize);
     write_file(&out.join("settings.yaml"), settings.to_orbslam3_yaml())?;
 
     let mut inst = String::from("# instance_id class dynamic (class: 0 person, 1 robot, 2 package)\n");

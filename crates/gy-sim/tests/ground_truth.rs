@@ -233,6 +233,13 @@ fn wheeled_camera_height_and_groundtruth_rate() {
     let s = Settings::load(dir.path().join("settings.yaml")).unwrap();
     assert_eq!((s.camera.width, s.camera.height), (320, 240));
     assert!((s.camera.fx - 535.4 / 2.0).abs() < 1e-9);
+    // A quarter of the 640x480 area: TUM's floor of 1000 features, not a quarter of 1500.
+    assert_eq!(s.orb.n_features, 1000);
+    assert_eq!(gy_sim::sequence::sim_features(640, 480), gy_sim::sequence::SIM_FEATURES);
+    assert_eq!(
+        gy_sim::sequence::sim_features(1280, 960),
+        4 * gy_sim::sequence::SIM_FEATURES
+    );
     let pcd = std::fs::read(dir.path().join("scene_static.pcd")).unwrap();
     let header = String::from_utf8_lossy(&pcd[..300]);
     assert!(

@@ -533,8 +533,9 @@ pub struct DenseArgs {
     #[arg(long, value_name = "M")]
     pub dense_max_depth: Option<f32>,
     /// Pixels of dynamic boxes: drop the whole box (`box`, GY-SLAM's method) or only the
-    /// object, keeping background clearly behind it (`box-depth`; measured to leave ghosts
-    /// where boxes overlap or something stands in front of a person, see docs/BENCHMARKS.md).
+    /// object and each box's bottom quarter (legs), keeping background clearly behind the
+    /// object (`box-depth`; measured to leave a few ghosts, 94-100% of points within 5 cm
+    /// against 100% for whole boxes, see docs/BENCHMARKS.md).
     #[arg(long, value_enum, default_value = "box")]
     pub dense_masking: DenseMasking,
     /// Voxel leaf of the cloud (m).

@@ -277,19 +277,8 @@ impl DynamicFilter {
 /// reads a 31-pixel patch, so a corner next to a person partly describes the person.
 pub const SILHOUETTE_MARGIN: usize = 10;
 
-/// The bottom share of every dynamic box that `BoxDepth` masks whole, whatever its depth: a
-/// person's lower legs and feet. Depth cannot separate them: they stand at the floor's depth,
-/// and a seated person's shins lie 0.5-0.75 m behind the knees, past the object depth and cut
-/// off from the body by the chair's seat. Let through, they were all of box-depth's inliers on
-/// people with exact boxes (suite sitting halfsphere: 2,065, every one in the bottom fifth of a
-/// box), more than `box` keeps; and a seated person moves them when standing up (a 2-cm jump of
-/// one frame, traced to one shin corner matched at four pyramid levels). With this share, the
-/// inliers on people fall below `box`'s on 21 of 22 sitting sequences, ATE unchanged
-/// (docs/BENCHMARKS.md).
-pub const FEET_SHARE: f32 = 0.25;
-
 /// `BoxDepth`'s mask: inside each box, the object's pixels (not clearly behind its depth, or
-/// without depth) and the box's bottom [`FEET_SHARE`], grown by [`SILHOUETTE_MARGIN`] but not
+/// without depth) and the box's bottom [`gy_dense::dynamic::FEET_SHARE`], grown by [`SILHOUETTE_MARGIN`] but not
 /// beyond the boxes; the background seen around the object stays open. Masking before
 /// extraction lets the extractor spend its feature budget on what is left. `None` without boxes.
 ///
@@ -310,10 +299,9 @@ pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, u
             (b[2].ceil().max(0.0) as usize).min(width),
             (b[3].ceil().max(0.0) as usize).min(height),
         );
-        let feet = ((b[3] - FEET_SHARE * (b[3] - b[1])).max(0.0) as usize).clamp(y0, y1);
         for y in y0..y1 {
             for x in x0..x1 {
-                if y >= feet || on_object(x as f32, y as f32, depth[y * width + x], boxes, &limits) {
+                if on_object(x as f32, y as f32, depth[y * width + x], boxes, &limits) {
                     object[y * width + x] = 1;
                 }
             }
