@@ -11,6 +11,7 @@ pub mod arch;
 pub mod complexity;
 pub mod config;
 pub mod detector;
+pub mod device;
 pub mod loss;
 pub mod metrics;
 pub mod nn;

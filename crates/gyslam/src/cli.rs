@@ -603,6 +603,8 @@ pub struct TrainArgs {
     /// Training image size (square, a multiple of 32).
     #[arg(long, default_value_t = 640)]
     pub imgsz: usize,
+    /// `cuda`: dense convolutions as cuBLAS products on GPU 0, the rest on the CPU (a build
+    /// with `--features cuda`, and an NVIDIA driver at run time).
     #[arg(long, value_enum, default_value_t = TrainDevice::Cpu)]
     pub device: TrainDevice,
     /// Threads for augmentation and the network (default: all cores).

@@ -45,14 +45,14 @@ impl ConvGeom {
     pub fn wo(&self) -> usize {
         (self.w + 2 * self.p - self.k) / self.s + 1
     }
-    fn depthwise(&self) -> bool {
+    pub(super) fn depthwise(&self) -> bool {
         self.g > 1 && self.g == self.c1 && self.g == self.c2
     }
-    fn pointwise(&self) -> bool {
+    pub(super) fn pointwise(&self) -> bool {
         self.k == 1 && self.s == 1 && self.p == 0
     }
     /// Rows of a group's im2col matrix.
-    fn kdim(&self) -> usize {
+    pub(super) fn kdim(&self) -> usize {
         self.c1 / self.g * self.k * self.k
     }
 }
@@ -108,7 +108,7 @@ fn valid_columns(kx: usize, s: usize, p: usize, w: usize, wo: usize) -> (usize, 
 
 /// One image's group `channels` (c x h x w) to the im2col matrix: rows (channel, ky, kx),
 /// columns output pixels.
-fn im2col(x: &[f32], c: usize, geom: &ConvGeom, col: &mut [f32]) {
+pub(super) fn im2col(x: &[f32], c: usize, geom: &ConvGeom, col: &mut [f32]) {
     let (ho, wo, k) = (geom.ho(), geom.wo(), geom.k);
     col.fill(0.0);
     for ch in 0..c {
@@ -145,7 +145,7 @@ fn group_columns<'a>(src: &'a [f32], c: usize, geom: &ConvGeom, col: &'a mut [f3
 }
 
 /// The adjoint of [`im2col`]: add the columns back into the image's gradient.
-fn col2im(col: &[f32], c: usize, geom: &ConvGeom, dx: &mut [f32]) {
+pub(super) fn col2im(col: &[f32], c: usize, geom: &ConvGeom, dx: &mut [f32]) {
     let (ho, wo, k) = (geom.ho(), geom.wo(), geom.k);
     for ch in 0..c {
         let plane = &mut dx[ch * geom.h * geom.w..][..geom.h * geom.w];
@@ -377,8 +377,18 @@ fn engine_forward(conv: &Conv, image: &[f32], (c, h, w): (usize, usize, usize), 
 
 /// `y = conv(x, w) + bias`, through the inference engine's kernels (weights packed once per
 /// call, then every image of the batch in parallel): the same arithmetic the trained network
-/// will run, and 2-4x faster than im2col + a general GEMM.
+/// will run, and 2-4x faster than im2col + a general GEMM. On the GPU where one is selected
+/// ([`crate::device`]).
 pub fn forward(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &ConvGeom) -> Batch {
+    #[cfg(feature = "cuda")]
+    if let Some(y) = super::conv_gpu::forward(x, w, bias, geom) {
+        return y;
+    }
+    forward_cpu(x, w, bias, geom)
+}
+
+/// [`forward`] on the CPU.
+pub(super) fn forward_cpu(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &ConvGeom) -> Batch {
     let (ho, wo) = (geom.ho(), geom.wo());
     let conv = Conv::new(
         geom.shape(),
@@ -449,8 +459,24 @@ pub fn forward_reference(x: &Batch, w: &[f32], bias: Option<&[f32]>, geom: &Conv
     y
 }
 
-/// Gradients of [`forward`]: `dx` (when asked), `dw` and `dbias` summed over the batch.
+/// Gradients of [`forward`]: `dx` (when asked), `dw` and `dbias` summed over the batch; on the
+/// GPU where one is selected.
 pub fn backward(
+    x: &Batch,
+    w: &[f32],
+    dy: &Batch,
+    geom: &ConvGeom,
+    need_dx: bool,
+) -> (Option<Batch>, Vec<f32>, Vec<f32>) {
+    #[cfg(feature = "cuda")]
+    if let Some(g) = super::conv_gpu::backward(x, w, dy, geom, need_dx) {
+        return g;
+    }
+    backward_cpu(x, w, dy, geom, need_dx)
+}
+
+/// [`backward`] on the CPU.
+pub(super) fn backward_cpu(
     x: &Batch,
     w: &[f32],
     dy: &Batch,

@@ -7,6 +7,8 @@
 pub mod augment;
 pub mod autoanchor;
 pub mod carafe_grad;
+#[cfg(any(test, feature = "cuda"))]
+mod conv_gpu;
 pub mod conv_grad;
 pub mod data;
 pub mod graph;

@@ -74,10 +74,12 @@ impl Monitor for BarMonitor {
 
 pub fn run(args: TrainArgs) -> Result<()> {
     if args.device == TrainDevice::Cuda {
-        return Err(BadInput(
-            "--device cuda: this build has no CUDA training backend (the CPU path is the only one so far)".into(),
-        )
-        .into());
+        let name = gy_detect::device::select(gy_detect::device::Device::Cuda)
+            .map_err(|e| BadInput(format!("--device cuda: {e}")))?;
+        eprintln!(
+            "training on {name}: dense convolutions as cuBLAS products; depthwise filters, CARAFE, \
+             the loss and the optimiser on the CPU"
+        );
     }
     if args.imgsz == 0 || !args.imgsz.is_multiple_of(32) {
         return Err(BadInput(format!("--imgsz {} is not a positive multiple of 32", args.imgsz)).into());
