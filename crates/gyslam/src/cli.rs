@@ -673,6 +673,10 @@ pub struct BenchTrainArgs {
     /// Timed steps after one warm-up step.
     #[arg(long, default_value_t = 3)]
     pub runs: usize,
+    /// `cuda`: the dense convolutions on the GPU (as `gyslam train --device cuda`); the run
+    /// then also computes one step's gradients on the CPU and reports how far apart they are.
+    #[arg(long, value_enum, default_value_t = TrainDevice::Cpu)]
+    pub device: TrainDevice,
     /// Print {"ms_forward","ms_backward","ms_step","images_per_s","ops":{...}} as JSON.
     #[arg(long)]
     pub json: bool,

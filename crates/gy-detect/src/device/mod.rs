@@ -41,22 +41,28 @@ mod active {
     use std::sync::{Mutex, OnceLock};
 
     static GPU: OnceLock<Mutex<Gpu>> = OnceLock::new();
-    /// Set after a device error: the rest of the run computes on the CPU.
-    static FAILED: AtomicBool = AtomicBool::new(false);
+    /// Whether convolutions go to the GPU: selected, and no device error since.
+    static ON: AtomicBool = AtomicBool::new(false);
 
     pub fn open() -> Result<String, DeviceError> {
-        if let Some(gpu) = GPU.get() {
-            return Ok(gpu.lock().unwrap_or_else(|e| e.into_inner()).name().to_string());
-        }
-        let gpu = Gpu::open(0)?;
-        let name = gpu.name().to_string();
-        let _ = GPU.set(Mutex::new(gpu));
-        FAILED.store(false, Ordering::SeqCst);
-        Ok(name)
+        let gpu = match GPU.get() {
+            Some(gpu) => gpu,
+            None => {
+                let gpu = Gpu::open(0)?;
+                let _ = GPU.set(Mutex::new(gpu));
+                GPU.get().expect("just set")
+            }
+        };
+        ON.store(true, Ordering::SeqCst);
+        Ok(gpu.lock().unwrap_or_else(|e| e.into_inner()).name().to_string())
+    }
+
+    pub fn off() {
+        ON.store(false, Ordering::SeqCst);
     }
 
     pub fn with_gpu<R>(f: impl FnOnce(&Gpu) -> Result<R, DeviceError>) -> Option<R> {
-        if FAILED.load(Ordering::SeqCst) {
+        if !ON.load(Ordering::SeqCst) {
             return None;
         }
         let gpu = GPU.get()?;
@@ -67,18 +73,23 @@ mod active {
             Err(e) => {
                 // A device failure mid-epoch must not end the run: warn once, go on on the CPU.
                 eprintln!("warning: {e}; the rest of the run computes on the CPU");
-                FAILED.store(true, Ordering::SeqCst);
+                ON.store(false, Ordering::SeqCst);
                 None
             }
         }
     }
 }
 
-/// Make `device` the one training's dense convolutions run on; returns its name. Selecting
-/// the CPU, or a GPU that cannot be opened, leaves (or puts) every convolution on the CPU.
+/// Make `device` the one training's dense convolutions run on (for the whole process); returns
+/// its name. Selecting the CPU, or a GPU that cannot be opened, puts every convolution on the
+/// CPU; a GPU once opened can be selected again.
 pub fn select(device: Device) -> Result<String, DeviceError> {
     match device {
-        Device::Cpu => Ok("cpu".into()),
+        Device::Cpu => {
+            #[cfg(feature = "cuda")]
+            active::off();
+            Ok("cpu".into())
+        }
         #[cfg(feature = "cuda")]
         Device::Cuda => active::open(),
         #[cfg(not(feature = "cuda"))]
@@ -112,8 +123,10 @@ mod tests {
     #[cfg(feature = "cuda")]
     #[test]
     fn a_machine_without_a_gpu_gets_an_error_not_a_panic() {
-        match select(Device::Cuda) {
-            Ok(name) => eprintln!("GPU found: {name}"),
+        // Opened directly, not selected: selecting would move the other tests' convolutions
+        // of this process to the GPU.
+        match Gpu::open(0) {
+            Ok(gpu) => eprintln!("GPU found: {}", gpu.name()),
             Err(e) => eprintln!("no GPU here, as expected on CI: {e}"),
         }
     }

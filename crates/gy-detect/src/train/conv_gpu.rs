@@ -246,18 +246,14 @@ mod tests {
         compare(&EmulatedBlas);
     }
 
-    /// Where a GPU is present (skipped, with a message, elsewhere: CI has none).
+    /// Where a GPU is present (skipped, with a message, elsewhere: CI has none). The GPU is
+    /// opened for this test alone, not selected for the process.
     #[cfg(feature = "cuda")]
     #[test]
     fn gpu_convolutions_equal_the_cpu_ones() {
-        if let Err(e) = crate::device::select(crate::device::Device::Cuda) {
-            eprintln!("skipped: no GPU to compare ({e})");
-            return;
+        match crate::device::Gpu::open(0) {
+            Ok(gpu) => compare(&gpu),
+            Err(e) => eprintln!("skipped: no GPU to compare ({e})"),
         }
-        crate::device::with_gpu(|gpu| {
-            compare(gpu);
-            Ok(())
-        })
-        .expect("the GPU stays usable");
     }
 }

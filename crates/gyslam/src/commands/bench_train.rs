@@ -1,9 +1,10 @@
 //! `gyslam bench train`: the time of one training step (forward, loss and gradient, backward)
 //! at a batch size and image size, its images per second, and the share of each kind of
 //! operation forward and backward — the measure of whether depthwise convolutions and CARAFE
-//! train at a reasonable share of their forward cost. Medians over the timed steps.
+//! train at a reasonable share of their forward cost. Medians over the timed steps. With
+//! `--device cuda` it times the GPU path and checks its gradients against the CPU's.
 
-use crate::cli::BenchTrainArgs;
+use crate::cli::{BenchTrainArgs, TrainDevice};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
 use gy_detect::loss::{LossConfig, Target};
@@ -27,6 +28,12 @@ struct BenchJson {
     imgsz: usize,
     batch: usize,
     threads: usize,
+    /// `cpu`, or the GPU's name.
+    device: String,
+    /// With a GPU: the largest difference between one step's GPU and CPU gradients, relative
+    /// to each parameter's largest CPU gradient.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gradient_difference: Option<f64>,
     ms_forward: f64,
     ms_backward: f64,
     ms_step: f64,
@@ -53,6 +60,11 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
         .build()
         .context("starting threads")?;
     let threads = pool.current_num_threads();
+    let device = match args.device {
+        TrainDevice::Cpu => "cpu".to_string(),
+        TrainDevice::Cuda => gy_detect::device::select(gy_detect::device::Device::Cuda)
+            .map_err(|e| BadInput(format!("--device cuda: {e}")))?,
+    };
     let mut model = TrainModel::new(arch, 1);
     let (bs, s) = (args.batch, args.imgsz);
     // Seeded noise images and two objects per image.
@@ -106,6 +118,31 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
             }
         }
     });
+    let gradient_difference = (args.device == TrainDevice::Cuda).then(|| {
+        let mut gradients = || {
+            model.params.zero_grad();
+            pool.install(|| {
+                let mut g = Graph::profiled(false);
+                let heads = model.forward(&mut g, images.clone());
+                let outs: Vec<(&Batch, usize, usize)> = heads.iter().map(|h| (g.value(h.id), h.na, h.no)).collect();
+                let (_, grads) = loss_and_grad(&outs, &targets, &anchors, &loss_cfg);
+                let seeds = heads.iter().zip(grads).map(|(h, gr)| (h.id, gr)).collect();
+                g.backward(&mut model.params, seeds);
+            });
+            model.params.params.iter().map(|p| p.grad.clone()).collect::<Vec<_>>()
+        };
+        let on_gpu = gradients();
+        let _ = gy_detect::device::select(gy_detect::device::Device::Cpu);
+        let on_cpu = gradients();
+        on_gpu
+            .iter()
+            .zip(&on_cpu)
+            .map(|(a, b)| {
+                let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
+                a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs())) as f64 / scale as f64
+            })
+            .fold(0.0, f64::max)
+    });
     let ms_step = median(step);
     let mut op_json = BTreeMap::new();
     for k in ops.forward.keys().chain(ops.backward.keys()) {
@@ -125,6 +162,8 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
         imgsz: s,
         batch: bs,
         threads,
+        device,
+        gradient_difference,
         ms_forward: median(fwd),
         ms_backward: median(bwd),
         ms_step,
@@ -135,9 +174,12 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         println!(
-            "{} {}x{} batch {} on {} threads: forward {:.0} ms, backward {:.0} ms, step {:.0} ms, {:.2} images/s",
-            out.model, s, s, bs, threads, out.ms_forward, out.ms_backward, out.ms_step, out.images_per_s
+            "{} {}x{} batch {} on {} threads ({}): forward {:.0} ms, backward {:.0} ms, step {:.0} ms, {:.2} images/s",
+            out.model, s, s, bs, threads, out.device, out.ms_forward, out.ms_backward, out.ms_step, out.images_per_s
         );
+        if let Some(d) = out.gradient_difference {
+            println!("gradients, GPU against CPU: largest difference {d:.2e} of a parameter's largest gradient");
+        }
         println!(
             "{:>20} {:>12} {:>12} {:>9}",
             "operation", "forward ms", "backward ms", "bwd/fwd"
