@@ -201,7 +201,13 @@ fn bad_datasets_are_reported_not_panicked_on() {
     );
     std::fs::write(&files[3], "0 0.5 0.5 0.2 0.2\n").unwrap();
     // Options and paths.
-    for (extra, needle) in [(["--imgsz", "100"], "multiple of 32"), (["--device", "cuda"], "CUDA")] {
+    // `--device cuda` comes with a bad --imgsz: a build or a machine without the GPU path stops
+    // at the device (exit 2, the reason); a cuda build on a machine with a GPU opens it and
+    // then stops at the image size, before any training.
+    for (extra, needle) in [
+        (&["--imgsz", "100"][..], "multiple of 32"),
+        (&["--device", "cuda", "--imgsz", "100"][..], "CUDA"),
+    ] {
         let mut args = vec!["--epochs", "1"];
         args.extend(extra);
         let r = gyslam(
@@ -219,7 +225,8 @@ fn bad_datasets_are_reported_not_panicked_on() {
         );
         assert_eq!(r.status.code(), Some(2));
         let err = String::from_utf8_lossy(&r.stderr);
-        assert!(err.contains(needle), "{err}");
+        let gpu_opened = cfg!(feature = "cuda") && err.contains("training on") && err.contains("multiple of 32");
+        assert!(err.contains(needle) || gpu_opened, "{err}");
     }
     let hyp = tmp.path().join("hyp.yaml");
     std::fs::write(&hyp, "lr0: 0.01\nmixup: 0.2\n").unwrap();
