@@ -89,6 +89,43 @@ pub fn on_object(x: f32, y: f32, z: f32, boxes: &[[f32; 4]], limits: &[Option<f3
     })
 }
 
+/// [`on_object`] for every pixel of a `width` x `height` depth image at once: `out` (one byte a
+/// pixel, zeroed by the caller or holding earlier objects) gets 1 where a pixel is on an
+/// object. Each box's own pixels are visited once, its feet row found once (a pixel lies on an
+/// object when any box containing it says so, so the boxes' verdicts are OR-ed): the same
+/// pixels as [`on_object`] asked pixel by pixel, which re-tests every box at every pixel.
+pub fn mark_objects(
+    boxes: &[[f32; 4]],
+    limits: &[Option<f32>],
+    depth: &[f32],
+    width: usize,
+    height: usize,
+    out: &mut [u8],
+) {
+    // Whole pixels x with b0 <= x < b2: from ceil(b0) up to ceil(b2), inside the image.
+    let span = |lo: f32, hi: f32, n: usize| (lo.max(0.0).ceil() as usize).min(n)..(hi.max(0.0).ceil() as usize).min(n);
+    for (b, limit) in boxes.iter().zip(limits) {
+        let feet = (b[3] - FEET_SHARE * (b[3] - b[1])).floor();
+        let xs = span(b[0], b[2], width);
+        for y in span(b[1], b[3], height) {
+            let row = y * width;
+            let (dst, src) = (
+                &mut out[row + xs.start..row + xs.end],
+                &depth[row + xs.start..row + xs.end],
+            );
+            if y as f32 >= feet {
+                dst.fill(1);
+                continue;
+            }
+            for (o, &z) in dst.iter_mut().zip(src) {
+                if !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l)) {
+                    *o = 1;
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -117,6 +154,41 @@ mod tests {
         // The bottom quarter (rows 30..40): the legs, at the floor's depth, are the object.
         assert!(on_object(25.0, 31.0, 4.0, &b, &limits), "the feet band");
         assert!(!on_object(25.0, 29.0, 4.0, &b, &limits), "above it");
+    }
+
+    #[test]
+    fn marking_every_pixel_at_once_equals_asking_pixel_by_pixel() {
+        use rand::{Rng, SeedableRng};
+        let (w, h) = (97, 61);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..50 {
+            let depth: Vec<f32> = (0..w * h)
+                .map(|_| match rng.gen_range(0..10) {
+                    0 => 0.0,
+                    1 => f32::NAN,
+                    _ => rng.gen_range(0.5..6.0),
+                })
+                .collect();
+            // Fractional, overlapping boxes, some reaching past the image.
+            let boxes: Vec<[f32; 4]> = (0..rng.gen_range(1..5))
+                .map(|_| {
+                    let (x0, y0) = (rng.gen_range(-10.0..90.0f32), rng.gen_range(-10.0..55.0f32));
+                    [x0, y0, x0 + rng.gen_range(1.0..40.0), y0 + rng.gen_range(1.0..40.0)]
+                })
+                .collect();
+            let limits: Vec<Option<f32>> = boxes
+                .iter()
+                .map(|_| rng.gen_bool(0.8).then(|| rng.gen_range(1.0..5.0)))
+                .collect();
+            let mut fast = vec![0u8; w * h];
+            mark_objects(&boxes, &limits, &depth, w, h, &mut fast);
+            for y in 0..h {
+                for x in 0..w {
+                    let slow = on_object(x as f32, y as f32, depth[y * w + x], &boxes, &limits);
+                    assert_eq!(fast[y * w + x] == 1, slow, "pixel ({x}, {y}), boxes {boxes:?}");
+                }
+            }
+        }
     }
 
     #[test]

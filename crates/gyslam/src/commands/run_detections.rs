@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use gy_dense::dynamic::{background_limits, on_object};
+use gy_dense::dynamic::{background_limits, mark_objects};
 use gy_detect::yolo_files::parse_detections;
 use gy_detect::{DetectOptions, Detector, YoloDetector};
 use gy_io::{DetectorSettings, TumSequence};
@@ -293,20 +293,7 @@ pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, u
     let limits = background_limits(boxes, depth, width, height);
     let inside = box_mask(boxes, (width as u32, height as u32))?;
     let mut object = vec![0u8; width * height];
-    for b in boxes {
-        let (x0, y0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
-        let (x1, y1) = (
-            (b[2].ceil().max(0.0) as usize).min(width),
-            (b[3].ceil().max(0.0) as usize).min(height),
-        );
-        for y in y0..y1 {
-            for x in x0..x1 {
-                if on_object(x as f32, y as f32, depth[y * width + x], boxes, &limits) {
-                    object[y * width + x] = 1;
-                }
-            }
-        }
-    }
+    mark_objects(boxes, &limits, depth, width, height, &mut object);
     let mut grown = dilate(&object, width, height, SILHOUETTE_MARGIN);
     for (g, &i) in grown.iter_mut().zip(&inside.data) {
         *g &= i;
