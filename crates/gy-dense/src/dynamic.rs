@@ -83,10 +83,20 @@ pub const FEET_SHARE: f32 = 0.25;
 pub fn on_object(x: f32, y: f32, z: f32, boxes: &[[f32; 4]], limits: &[Option<f32>]) -> bool {
     boxes.iter().zip(limits).any(|(b, limit)| {
         let inside = x >= b[0] && x < b[2] && y >= b[1] && y < b[3];
-        // From the pixel row the band starts in (callers pass whole pixels).
-        let feet = y >= (b[3] - FEET_SHARE * (b[3] - b[1])).floor();
-        inside && (feet || !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l)))
+        inside && (y >= feet_row(b) || !is_background(z, *limit))
     })
+}
+
+/// The first pixel row of box `b`'s [`FEET_SHARE`] band (callers pass whole pixels, so the
+/// band starts at the row it begins in).
+fn feet_row(b: &[f32; 4]) -> f32 {
+    (b[3] - FEET_SHARE * (b[3] - b[1])).floor()
+}
+
+/// Whether a reading `z` lies clearly behind its box's object (`limit` from
+/// [`background_limits`]; `None`: the whole box is the object).
+fn is_background(z: f32, limit: Option<f32>) -> bool {
+    z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l)
 }
 
 /// [`on_object`] for every pixel of a `width` x `height` depth image at once: `out` (one byte a
@@ -105,7 +115,7 @@ pub fn mark_objects(
     // Whole pixels x with b0 <= x < b2: from ceil(b0) up to ceil(b2), inside the image.
     let span = |lo: f32, hi: f32, n: usize| (lo.max(0.0).ceil() as usize).min(n)..(hi.max(0.0).ceil() as usize).min(n);
     for (b, limit) in boxes.iter().zip(limits) {
-        let feet = (b[3] - FEET_SHARE * (b[3] - b[1])).floor();
+        let feet = feet_row(b);
         let xs = span(b[0], b[2], width);
         for y in span(b[1], b[3], height) {
             let row = y * width;
@@ -118,7 +128,7 @@ pub fn mark_objects(
                 continue;
             }
             for (o, &z) in dst.iter_mut().zip(src) {
-                if !(z.is_finite() && z > 0.0 && limit.is_some_and(|l| z > l)) {
+                if !is_background(z, *limit) {
                     *o = 1;
                 }
             }

@@ -68,37 +68,35 @@ fn forward_on<P: Products>(
     bias: Option<&[f32]>,
     geom: &ConvGeom,
 ) -> Result<Batch, DeviceError> {
-    {
-        let (kd, n) = (geom.kdim(), geom.ho() * geom.wo());
-        let mut y = Batch::zeros(x.n, geom.c2, geom.ho(), geom.wo());
-        let step = chunk_images(geom, x.n);
-        let mut buf = Vec::new();
-        for start in (0..x.n).step_by(step) {
-            let end = (start + step).min(x.n);
-            let b = columns(x, start..end, geom, &mut buf);
-            let job = Batched {
-                product: RowMajor {
-                    trans_a: false,
-                    trans_b: false,
-                    m: geom.c2,
-                    n,
-                    k: kd,
-                },
-                count: end - start,
-                stride_a: 0,
-                stride_b: kd * n,
-                accumulate: false,
-            };
-            gpu.products(&job, w, b, &mut y.data[start * geom.c2 * n..end * geom.c2 * n])?;
-        }
-        if let Some(bias) = bias {
-            y.data.par_chunks_mut(n).enumerate().for_each(|(p, plane)| {
-                let b = bias[p % geom.c2];
-                plane.iter_mut().for_each(|v| *v += b);
-            });
-        }
-        Ok(y)
+    let (kd, n) = (geom.kdim(), geom.ho() * geom.wo());
+    let mut y = Batch::zeros(x.n, geom.c2, geom.ho(), geom.wo());
+    let step = chunk_images(geom, x.n);
+    let mut buf = Vec::new();
+    for start in (0..x.n).step_by(step) {
+        let end = (start + step).min(x.n);
+        let b = columns(x, start..end, geom, &mut buf);
+        let job = Batched {
+            product: RowMajor {
+                trans_a: false,
+                trans_b: false,
+                m: geom.c2,
+                n,
+                k: kd,
+            },
+            count: end - start,
+            stride_a: 0,
+            stride_b: kd * n,
+            accumulate: false,
+        };
+        gpu.products(&job, w, b, &mut y.data[start * geom.c2 * n..end * geom.c2 * n])?;
     }
+    if let Some(bias) = bias {
+        y.data.par_chunks_mut(n).enumerate().for_each(|(p, plane)| {
+            let b = bias[p % geom.c2];
+            plane.iter_mut().for_each(|v| *v += b);
+        });
+    }
+    Ok(y)
 }
 
 /// Output of [`super::conv_grad::backward`]: `dx` (when asked), `dw`, `dbias`.
@@ -113,69 +111,67 @@ fn backward_on<P: Products>(
     geom: &ConvGeom,
     need_dx: bool,
 ) -> Result<Gradients, DeviceError> {
-    {
-        let (kd, n) = (geom.kdim(), geom.ho() * geom.wo());
-        let in_len = x.c * x.h * x.w;
-        let out_len = geom.c2 * n;
-        let mut dw = vec![0.0f32; geom.c2 * kd];
-        let mut dx = need_dx.then(|| Batch::zeros(x.n, x.c, x.h, x.w));
-        let step = chunk_images(geom, x.n);
-        let (mut buf, mut dcol) = (Vec::new(), Vec::new());
-        for start in (0..x.n).step_by(step) {
-            let end = (start + step).min(x.n);
-            let count = end - start;
-            let gy = &dy.data[start * out_len..end * out_len];
-            let b = columns(x, start..end, geom, &mut buf);
-            // dW (c2 x kd) += dY_i (c2 x n) . B_i^T, image after image.
-            let weight = Batched {
-                product: RowMajor {
-                    trans_a: false,
-                    trans_b: true,
-                    m: geom.c2,
-                    n: kd,
-                    k: n,
-                },
-                count,
-                stride_a: out_len,
-                stride_b: kd * n,
-                accumulate: true,
-            };
-            gpu.products(&weight, gy, b, &mut dw)?;
-            let Some(dx) = dx.as_mut() else { continue };
-            // dB_i (kd x n) = W^T (kd x c2) . dY_i (c2 x n).
-            let input = Batched {
-                product: RowMajor {
-                    trans_a: true,
-                    trans_b: false,
-                    m: kd,
-                    n,
-                    k: geom.c2,
-                },
-                count,
-                stride_a: 0,
-                stride_b: out_len,
-                accumulate: false,
-            };
-            let dst = &mut dx.data[start * in_len..end * in_len];
-            if geom.pointwise() {
-                gpu.products(&input, w, gy, dst)?;
-            } else {
-                dcol.resize(count * kd * n, 0.0);
-                gpu.products(&input, w, gy, &mut dcol)?;
-                dst.par_chunks_mut(in_len)
-                    .zip(dcol.par_chunks(kd * n))
-                    .for_each(|(d, col)| col2im(col, geom.c1, geom, d));
-            }
+    let (kd, n) = (geom.kdim(), geom.ho() * geom.wo());
+    let in_len = x.c * x.h * x.w;
+    let out_len = geom.c2 * n;
+    let mut dw = vec![0.0f32; geom.c2 * kd];
+    let mut dx = need_dx.then(|| Batch::zeros(x.n, x.c, x.h, x.w));
+    let step = chunk_images(geom, x.n);
+    let (mut buf, mut dcol) = (Vec::new(), Vec::new());
+    for start in (0..x.n).step_by(step) {
+        let end = (start + step).min(x.n);
+        let count = end - start;
+        let gy = &dy.data[start * out_len..end * out_len];
+        let b = columns(x, start..end, geom, &mut buf);
+        // dW (c2 x kd) += dY_i (c2 x n) . B_i^T, image after image.
+        let weight = Batched {
+            product: RowMajor {
+                trans_a: false,
+                trans_b: true,
+                m: geom.c2,
+                n: kd,
+                k: n,
+            },
+            count,
+            stride_a: out_len,
+            stride_b: kd * n,
+            accumulate: true,
+        };
+        gpu.products(&weight, gy, b, &mut dw)?;
+        let Some(dx) = dx.as_mut() else { continue };
+        // dB_i (kd x n) = W^T (kd x c2) . dY_i (c2 x n).
+        let input = Batched {
+            product: RowMajor {
+                trans_a: true,
+                trans_b: false,
+                m: kd,
+                n,
+                k: geom.c2,
+            },
+            count,
+            stride_a: 0,
+            stride_b: out_len,
+            accumulate: false,
+        };
+        let dst = &mut dx.data[start * in_len..end * in_len];
+        if geom.pointwise() {
+            gpu.products(&input, w, gy, dst)?;
+        } else {
+            dcol.resize(count * kd * n, 0.0);
+            gpu.products(&input, w, gy, &mut dcol)?;
+            dst.par_chunks_mut(in_len)
+                .zip(dcol.par_chunks(kd * n))
+                .for_each(|(d, col)| col2im(col, geom.c1, geom, d));
         }
-        // Bias gradients as the CPU path sums them: per image, then in image order.
-        let mut dbias = vec![0.0f32; geom.c2];
-        for g in dy.data.chunks(out_len) {
-            for (db, plane) in dbias.iter_mut().zip(g.chunks(n)) {
-                *db += plane.iter().sum::<f32>();
-            }
-        }
-        Ok((dx, dw, dbias))
     }
+    // Bias gradients as the CPU path sums them: per image, then in image order.
+    let mut dbias = vec![0.0f32; geom.c2];
+    for g in dy.data.chunks(out_len) {
+        for (db, plane) in dbias.iter_mut().zip(g.chunks(n)) {
+            *db += plane.iter().sum::<f32>();
+        }
+    }
+    Ok((dx, dw, dbias))
 }
 
 #[cfg(test)]
