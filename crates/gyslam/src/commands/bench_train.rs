@@ -8,7 +8,7 @@ use crate::cli::{BenchTrainArgs, TrainDevice};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
 use gy_detect::loss::{LossConfig, Target};
-use gy_detect::train::graph::OpTimes;
+use gy_detect::train::graph::{Id, OpTimes};
 use gy_detect::train::loss_grad::loss_and_grad;
 use gy_detect::train::{Batch, Graph, TrainModel};
 use gy_detect::{Architecture, ModelConfig};
@@ -39,6 +39,22 @@ struct BenchJson {
     ms_step: f64,
     images_per_s: f64,
     ops: BTreeMap<String, OpJson>,
+}
+
+/// The forward pass of a training step on `g` and the loss's gradient at the heads: the seeds
+/// of the backward pass.
+fn forward_and_loss(
+    model: &TrainModel,
+    g: &mut Graph,
+    images: &Batch,
+    targets: &[Target],
+    anchors: &[Vec<[f64; 2]>],
+    loss_cfg: &LossConfig,
+) -> Vec<(Id, Batch)> {
+    let heads = model.forward(g, images.clone());
+    let outs: Vec<(&Batch, usize, usize)> = heads.iter().map(|h| (g.value(h.id), h.na, h.no)).collect();
+    let (_, grads) = loss_and_grad(&outs, targets, anchors, loss_cfg);
+    heads.iter().zip(grads).map(|(h, gr)| (h.id, gr)).collect()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -96,11 +112,8 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
         for run in 0..=args.runs {
             let t0 = Instant::now();
             let mut g = Graph::profiled(true);
-            let heads = model.forward(&mut g, images.clone());
-            let outs: Vec<(&Batch, usize, usize)> = heads.iter().map(|h| (g.value(h.id), h.na, h.no)).collect();
-            let (_, grads) = loss_and_grad(&outs, &targets, &anchors, &loss_cfg);
+            let seeds = forward_and_loss(&model, &mut g, &images, &targets, &anchors, &loss_cfg);
             let t1 = Instant::now();
-            let seeds = heads.iter().zip(grads).map(|(h, gr)| (h.id, gr)).collect();
             g.backward(&mut model.params, seeds);
             let t2 = Instant::now();
             if run > 0 {
@@ -122,11 +135,9 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
         let mut gradients = || {
             model.params.zero_grad();
             pool.install(|| {
-                let mut g = Graph::profiled(false);
-                let heads = model.forward(&mut g, images.clone());
-                let outs: Vec<(&Batch, usize, usize)> = heads.iter().map(|h| (g.value(h.id), h.na, h.no)).collect();
-                let (_, grads) = loss_and_grad(&outs, &targets, &anchors, &loss_cfg);
-                let seeds = heads.iter().zip(grads).map(|(h, gr)| (h.id, gr)).collect();
+                // A training step, as timed above (BatchNorm on batch statistics).
+                let mut g = Graph::new(true);
+                let seeds = forward_and_loss(&model, &mut g, &images, &targets, &anchors, &loss_cfg);
                 g.backward(&mut model.params, seeds);
             });
             model.params.params.iter().map(|p| p.grad.clone()).collect::<Vec<_>>()
