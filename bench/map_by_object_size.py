@@ -49,6 +49,47 @@ def yolo_line(c, b, width, height, conf=None):
     return s + (f" {conf:.6f}" if conf is not None else "") + "\n"
 
 
+def run_detect(gyslam, images):
+    """`gyslam detect` on a folder at val.py's thresholds: its JSON (one entry per image)."""
+    detect = subprocess.run(
+        [gyslam, "detect", "--source", images, "--conf", "0.001", "--iou", "0.6", "--json"],
+        check=True, capture_output=True, text=True)
+    return json.loads(detect.stdout)
+
+
+def map_ignoring(gyslam, data, preds, labels, out, keep):
+    """mAP of `preds` against the labels in `labels` for which `keep(stem, line, class, box)` holds,
+    the others ignored COCO-style: such a label is dropped, and so is every detection of its class
+    that overlaps it at IoU >= 0.5 without overlapping a kept label of its class at IoU >= 0.5.
+    Writes the filtered labels and predictions under `out`; returns (eval map's JSON, kept, ignored)."""
+    gt_dir, pred_dir = os.path.join(out, "labels"), os.path.join(out, "pred")
+    os.makedirs(gt_dir, exist_ok=True)
+    os.makedirs(pred_dir, exist_ok=True)
+    kept_n = ignored_n = 0
+    for p in preds:
+        stem = os.path.splitext(os.path.basename(p["image"]))[0]
+        w, h = p["width"], p["height"]
+        kept, ignored = [], []
+        for k, (c, b) in enumerate(labels_of(os.path.join(labels, stem + ".txt"), w, h)):
+            (kept if keep(stem, k, c, b) else ignored).append((c, b))
+        kept_n += len(kept)
+        ignored_n += len(ignored)
+        with open(os.path.join(gt_dir, stem + ".txt"), "w") as f:
+            f.writelines(yolo_line(c, b, w, h) for c, b in kept)
+        with open(os.path.join(pred_dir, stem + ".txt"), "w") as f:
+            for d in p["detections"]:
+                c, b = d["class"], d["bbox"]
+                on_ignored = max((iou(b, g) for cc, g in ignored if cc == c), default=0.0)
+                on_kept = max((iou(b, g) for cc, g in kept if cc == c), default=0.0)
+                if on_ignored >= 0.5 and on_kept < 0.5:
+                    continue
+                f.write(yolo_line(c, b, w, h, d["score"]))
+    m = json.loads(subprocess.run(
+        [gyslam, "eval", "map", "--labels", gt_dir, "--pred", pred_dir, "--names", data, "--json"],
+        check=True, capture_output=True, text=True).stdout)
+    return m, kept_n, ignored_n
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="data.yaml of a YOLO dataset (its val split is used)")
@@ -62,38 +103,12 @@ def main():
     if not os.path.isdir(images) or not os.path.isdir(labels):
         sys.exit(f"{args.data}: expected images/val and labels/val beside it")
     os.makedirs(args.out, exist_ok=True)
-    detect = subprocess.run(
-        [args.gyslam, "detect", "--source", images, "--conf", "0.001", "--iou", "0.6", "--json"],
-        check=True, capture_output=True, text=True)
-    preds = json.loads(detect.stdout)
+    preds = run_detect(args.gyslam, images)
     rows = []
     for size in [int(s) for s in args.sizes.split(",")]:
-        gt_dir = os.path.join(args.out, f"min{size}", "labels")
-        pred_dir = os.path.join(args.out, f"min{size}", "pred")
-        os.makedirs(gt_dir, exist_ok=True)
-        os.makedirs(pred_dir, exist_ok=True)
-        kept_n = ignored_n = 0
-        for p in preds:
-            stem = os.path.splitext(os.path.basename(p["image"]))[0]
-            w, h = p["width"], p["height"]
-            kept, ignored = [], []
-            for c, b in labels_of(os.path.join(labels, stem + ".txt"), w, h):
-                (kept if min(b[2] - b[0], b[3] - b[1]) >= size else ignored).append((c, b))
-            kept_n += len(kept)
-            ignored_n += len(ignored)
-            with open(os.path.join(gt_dir, stem + ".txt"), "w") as f:
-                f.writelines(yolo_line(c, b, w, h) for c, b in kept)
-            with open(os.path.join(pred_dir, stem + ".txt"), "w") as f:
-                for d in p["detections"]:
-                    c, b = d["class"], d["bbox"]
-                    on_ignored = max((iou(b, g) for cc, g in ignored if cc == c), default=0.0)
-                    on_kept = max((iou(b, g) for cc, g in kept if cc == c), default=0.0)
-                    if on_ignored >= 0.5 and on_kept < 0.5:
-                        continue
-                    f.write(yolo_line(c, b, w, h, d["score"]))
-        m = json.loads(subprocess.run(
-            [args.gyslam, "eval", "map", "--labels", gt_dir, "--pred", pred_dir, "--names", args.data, "--json"],
-            check=True, capture_output=True, text=True).stdout)
+        m, kept_n, ignored_n = map_ignoring(
+            args.gyslam, args.data, preds, labels, os.path.join(args.out, f"min{size}"),
+            lambda stem, k, c, b: min(b[2] - b[0], b[3] - b[1]) >= size)
         rows.append({"min_side_px": size, "labels": kept_n, "ignored": ignored_n, "map50": m["map50"], "map": m["map"],
                      "per_class": [{k: c[k] for k in ("name", "ap50", "r")} for c in m["per_class"]]})
         per = ", ".join(f"{c['name']} {c['ap50']:.3f} (R {c['r']:.2f})" for c in m["per_class"])

@@ -76,17 +76,38 @@ fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError
     Ok(w)
 }
 
-/// Write `images` images (and labels), drawn in turn from `worlds` worlds, to `out`;
-/// `progress` gets the number done.
+/// What [`write_detection_dataset`] makes.
+#[derive(Debug, Clone, Copy)]
+pub struct DatasetSpec {
+    pub seed: u64,
+    /// Images in all (a tenth, [`VAL_FRACTION`], go to the validation split).
+    pub images: usize,
+    /// Worlds the images are drawn from in turn.
+    pub worlds: usize,
+    pub width: u32,
+    pub height: u32,
+    /// Also write `visibility/{train,val}/<stem>.txt`: for each line of the label file, in the
+    /// same order, `share visible silhouette in_frame projected`
+    /// ([`crate::sequence::Visibility`]): how occluded and how truncated each object is, for
+    /// benchmarks that bin results by them. Off by default: it renders every labelled object
+    /// once more, alone.
+    pub visibility: bool,
+}
+
+/// Write the images (and labels) of `spec` to `out`; `progress` gets the number done.
 pub fn write_detection_dataset(
-    seed: u64,
-    images: usize,
-    worlds: usize,
-    width: u32,
-    height: u32,
+    spec: &DatasetSpec,
     out: &Path,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<usize, SimError> {
+    let DatasetSpec {
+        seed,
+        images,
+        worlds,
+        width,
+        height,
+        visibility,
+    } = *spec;
     if images == 0 {
         return Err(SimError::Invalid("--images must be at least 1".into()));
     }
@@ -99,8 +120,13 @@ pub fn write_detection_dataset(
         .into_par_iter()
         .map(|k| world(k, seed, width, height))
         .collect::<Result<Vec<_>, _>>()?;
+    let kinds: &[&str] = if visibility {
+        &["images", "labels", "visibility"]
+    } else {
+        &["images", "labels"]
+    };
     for split in ["train", "val"] {
-        for kind in ["images", "labels"] {
+        for kind in kinds {
             let d = out.join(kind).join(split);
             std::fs::create_dir_all(&d).map_err(|source| SimError::Write {
                 path: d.clone(),
@@ -172,6 +198,21 @@ pub fn write_detection_dataset(
         }
         labels_total.fetch_add(labels.len(), Ordering::Relaxed);
         write_file(&out.join(format!("labels/{split}/{name}.txt")), text)?;
+        if visibility {
+            let mut text = String::new();
+            for v in w.visibility(t, &pose, &f.instance) {
+                let _ = writeln!(
+                    text,
+                    "{:.4} {} {} {:.4} {}",
+                    v.share(),
+                    v.visible,
+                    v.silhouette,
+                    v.in_frame(),
+                    v.projected
+                );
+            }
+            write_file(&out.join(format!("visibility/{split}/{name}.txt")), text)?;
+        }
         progress(done.fetch_add(1, Ordering::Relaxed) + 1);
         Ok(())
     })?;

@@ -176,6 +176,73 @@ fn labels_box_exactly_the_visible_agent_pixels() {
     assert!(labelled > 31, "agents are in view: {labelled} labels in 31 frames");
 }
 
+#[test]
+fn visibility_files_follow_the_labels_and_tell_occluded_from_whole_objects() {
+    let spec = |visibility| gy_sim::DatasetSpec {
+        seed: 3,
+        images: 40,
+        worlds: 4,
+        width: 320,
+        height: 240,
+        visibility,
+    };
+    let (with, without) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    gy_sim::write_detection_dataset(&spec(true), with.path(), &|_| {}).unwrap();
+    gy_sim::write_detection_dataset(&spec(false), without.path(), &|_| {}).unwrap();
+    // The extra files change nothing else, and are only written when asked for.
+    let (a, b) = (all_files(with.path()), all_files(without.path()));
+    let shared: BTreeMap<_, _> = a
+        .iter()
+        .filter(|(k, _)| !k.starts_with("visibility/") && !k.ends_with("data.yaml"))
+        .collect();
+    let plain: BTreeMap<_, _> = b.iter().filter(|(k, _)| !k.ends_with("data.yaml")).collect();
+    assert_eq!(shared, plain);
+    assert!(!without.path().join("visibility").exists());
+    let (mut labels, mut occluded, mut whole, mut truncated) = (0, 0, 0, 0);
+    for (name, bytes) in a.iter().filter(|(k, _)| k.starts_with("labels/")) {
+        let boxes: Vec<Vec<f64>> = String::from_utf8_lossy(bytes)
+            .lines()
+            .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+            .collect();
+        let vis_name = name.replacen("labels/", "visibility/", 1);
+        let vis: Vec<Vec<f64>> = String::from_utf8_lossy(&a[&vis_name])
+            .lines()
+            .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+            .collect();
+        assert_eq!(vis.len(), boxes.len(), "{vis_name}: a line per label");
+        for (v, b) in vis.iter().zip(&boxes) {
+            let (share, visible, silhouette, in_frame, projected) = (v[0], v[1], v[2], v[3], v[4]);
+            assert!(
+                visible >= gy_sim::sequence::MIN_LABEL_PIXELS as f64 && visible <= silhouette,
+                "{vis_name}: {v:?}"
+            );
+            assert!(silhouette <= projected, "{vis_name}: {v:?}");
+            assert!((share - visible / silhouette).abs() < 1e-4, "{vis_name}: {v:?}");
+            assert!((in_frame - silhouette / projected).abs() < 1e-4, "{vis_name}: {v:?}");
+            // An object whose box touches no border is wholly in the image.
+            let (x0, x1) = ((b[1] - b[3] / 2.0) * 320.0, (b[1] + b[3] / 2.0) * 320.0);
+            let (y0, y1) = ((b[2] - b[4] / 2.0) * 240.0, (b[2] + b[4] / 2.0) * 240.0);
+            if x0 > 0.5 && y0 > 0.5 && x1 < 319.5 && y1 < 239.5 && share > 0.99 {
+                assert!(in_frame > 0.999, "{vis_name}: {v:?} in {b:?}");
+            }
+            truncated += usize::from(in_frame < 0.5);
+            // The visible pixels lie in the label's box.
+            assert!(
+                visible <= (b[3] * 320.0 * b[4] * 240.0).round(),
+                "{vis_name}: {v:?} in {b:?}"
+            );
+            occluded += usize::from(share < 0.5);
+            whole += usize::from(share > 0.99);
+        }
+        labels += boxes.len();
+    }
+    assert!(labels > 80, "{labels} labels");
+    assert!(
+        occluded > 0 && whole > 0 && truncated > 0,
+        "{occluded} half-hidden, {whole} whole, {truncated} half out of the image, of {labels}"
+    );
+}
+
 fn all_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     let mut out = BTreeMap::new();
     let mut stack = vec![dir.to_path_buf()];

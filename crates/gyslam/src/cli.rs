@@ -191,6 +191,12 @@ pub enum SimCommand {
         /// Image size WIDTHxHEIGHT.
         #[arg(long, default_value = "640x480")]
         size: String,
+        /// Also write visibility/{train,val}/<stem>.txt: per label line, `share visible
+        /// silhouette in_frame projected` (the visible share of the object's unoccluded
+        /// silhouette in the image; the share of its projection inside the image; pixels), for
+        /// results by occlusion and truncation (bench/map_by_visibility.py).
+        #[arg(long)]
+        visibility: bool,
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
     },

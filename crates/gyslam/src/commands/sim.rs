@@ -16,8 +16,20 @@ pub fn run(args: SimArgs) -> Result<()> {
             images,
             worlds,
             size,
+            visibility,
             out,
-        }) => detection_dataset(seed, (images, worlds), &size, &out),
+        }) => {
+            let (width, height) = parse_size(&size)?;
+            let spec = gy_sim::DatasetSpec {
+                seed,
+                images,
+                worlds,
+                width,
+                height,
+                visibility,
+            };
+            detection_dataset(&spec, &out)
+        }
         None => {
             let out = args
                 .sequence
@@ -69,18 +81,16 @@ fn config(a: &SimSequenceArgs) -> Result<SimConfig> {
     })
 }
 
-fn detection_dataset(seed: u64, (images, worlds): (usize, usize), size: &str, out: &Path) -> Result<()> {
-    let (width, height) = parse_size(size)?;
+fn detection_dataset(spec: &gy_sim::DatasetSpec, out: &Path) -> Result<()> {
+    let images = spec.images;
     let bar = ProgressBar::new(images as u64).with_style(
         ProgressStyle::with_template("detection dataset {bar:40} {pos}/{len} images ({per_sec}, eta {eta})")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let t = Instant::now();
-    let labels = gy_sim::write_detection_dataset(seed, images, worlds, width, height, out, &|n| {
-        bar.set_position(n as u64)
-    })
-    .map_err(sim_error)
-    .with_context(|| format!("writing {}", out.display()))?;
+    let labels = gy_sim::write_detection_dataset(spec, out, &|n| bar.set_position(n as u64))
+        .map_err(sim_error)
+        .with_context(|| format!("writing {}", out.display()))?;
     bar.finish_and_clear();
     println!(
         "{}: {images} images, {labels} labels in {:.1} s",
