@@ -88,7 +88,7 @@ pub struct DatasetSpec {
     pub height: u32,
     /// Also write `visibility/{train,val}/<stem>.txt`: for each line of the label file, in the
     /// same order, `share visible silhouette in_frame projected`
-    /// ([`crate::sequence::Visibility`]): how occluded and how truncated each object is, for
+    /// ([`crate::labels::Visibility`]): how occluded and how truncated each object is, for
     /// benchmarks that bin results by them. Off by default: it renders every labelled object
     /// once more, alone.
     pub visibility: bool,

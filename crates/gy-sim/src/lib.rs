@@ -12,6 +12,7 @@
 pub mod agents;
 pub mod camera_motion;
 pub mod dataset;
+pub mod labels;
 pub mod mesh;
 pub mod raster;
 pub mod render;

@@ -152,7 +152,7 @@ fn labels_box_exactly_the_visible_agent_pixels() {
         }
         let mut expected: Vec<String> = boxes
             .iter()
-            .filter(|(_, b)| b.4 >= gy_sim::sequence::MIN_LABEL_PIXELS)
+            .filter(|(_, b)| b.4 >= gy_sim::labels::MIN_LABEL_PIXELS)
             .map(|(id, b)| {
                 let (cx, cy) = (
                     (b.0 + b.2 + 1) as f64 / 2.0 / w as f64,
@@ -213,7 +213,7 @@ fn visibility_files_follow_the_labels_and_tell_occluded_from_whole_objects() {
         for (v, b) in vis.iter().zip(&boxes) {
             let (share, visible, silhouette, in_frame, projected) = (v[0], v[1], v[2], v[3], v[4]);
             assert!(
-                visible >= gy_sim::sequence::MIN_LABEL_PIXELS as f64 && visible <= silhouette,
+                visible >= gy_sim::labels::MIN_LABEL_PIXELS as f64 && visible <= silhouette,
                 "{vis_name}: {v:?}"
             );
             assert!(silhouette <= projected, "{vis_name}: {v:?}");
