@@ -138,6 +138,44 @@ fn detection_dataset_and_suite() {
     );
 }
 
+/// `--visibility` adds visibility/{train,val}/<stem>.txt, a `share visible silhouette in_frame
+/// projected` line for each label line, and is what bench/map_by_visibility.py reads.
+#[test]
+fn a_detection_dataset_with_visibility_has_a_line_per_label() {
+    let tmp = tempfile::tempdir().unwrap();
+    let det = tmp.path().join("det");
+    let r = gyslam(&[
+        "sim",
+        "detection-dataset",
+        "--seed",
+        "2",
+        "--images",
+        "20",
+        "--size",
+        "160x120",
+        "--visibility",
+        "--out",
+        det.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let mut labels = 0;
+    for split in ["train", "val"] {
+        for e in std::fs::read_dir(det.join("labels").join(split)).unwrap() {
+            let path = e.unwrap().path();
+            let vis = det.join("visibility").join(split).join(path.file_name().unwrap());
+            let (l, v) = (lines(&path), lines(&vis));
+            assert_eq!(l.len(), v.len(), "{}", vis.display());
+            for line in &v {
+                let f: Vec<f64> = line.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                assert_eq!(f.len(), 5, "{line}");
+                assert!(f[0] > 0.0 && f[0] <= 1.0 && f[3] > 0.0 && f[3] <= 1.0, "{line}");
+            }
+            labels += l.len();
+        }
+    }
+    assert!(labels > 0);
+}
+
 #[test]
 fn more_worlds_draw_images_from_more_worlds_and_the_default_is_unchanged() {
     let tmp = tempfile::tempdir().unwrap();
