@@ -192,15 +192,16 @@ pub fn write_detection_dataset(
             ExtendedColorType::Rgb8,
         )?;
         let mut text = String::new();
-        let labels = w.labels(&f.instance, f.width, f.height);
-        for (c, x, y, bw, bh) in &labels {
+        let instances = w.labelled_instances(&f.instance, f.width, f.height);
+        for b in &instances {
+            let (c, x, y, bw, bh) = b.yolo(f.width, f.height);
             let _ = writeln!(text, "{c} {x:.6} {y:.6} {bw:.6} {bh:.6}");
         }
-        labels_total.fetch_add(labels.len(), Ordering::Relaxed);
+        labels_total.fetch_add(instances.len(), Ordering::Relaxed);
         write_file(&out.join(format!("labels/{split}/{name}.txt")), text)?;
         if visibility {
             let mut text = String::new();
-            for v in w.visibility(t, &pose, &f.instance) {
+            for v in w.visibility(t, &pose, &instances) {
                 let _ = writeln!(
                     text,
                     "{:.4} {} {} {:.4} {}",

@@ -1,6 +1,7 @@
 //! What a frame's ground truth says about its objects: YOLO labels around exactly the visible
 //! pixels of each instance, and how occluded and truncated each labelled instance is.
 
+use crate::mesh::Triangle;
 use crate::sequence::World;
 use gy_geom::PinholeCamera;
 
@@ -11,18 +12,9 @@ impl World {
     /// YOLO labels of the visible instances of `mask`: `(class, cx, cy, w, h)`, normalised,
     /// boxes around exactly the visible pixels (so clipped and occlusion-aware).
     pub fn labels(&self, mask: &[u16], width: usize, height: usize) -> Vec<(u8, f64, f64, f64, f64)> {
-        let (w, h) = (width as f64, height as f64);
         self.labelled_instances(mask, width, height)
-            .into_iter()
-            .map(|b| {
-                (
-                    b.class,
-                    (b.x0 + b.x1 + 1) as f64 / 2.0 / w,
-                    (b.y0 + b.y1 + 1) as f64 / 2.0 / h,
-                    (b.x1 + 1 - b.x0) as f64 / w,
-                    (b.y1 + 1 - b.y0) as f64 / h,
-                )
-            })
+            .iter()
+            .map(|b| b.yolo(width, height))
             .collect()
     }
 
@@ -63,15 +55,16 @@ impl World {
             .collect()
     }
 
-    /// How much of each labelled instance of the frame rendered at time `t` from `pose` (its
-    /// `mask`) is seen. The instance is rendered alone, with nothing in front of it, by a camera
-    /// with the same focal lengths and a field three times as wide and high, centred on the
-    /// image: it covers `silhouette` pixels of the image, of which `visible` were seen, and
-    /// `projected` in the whole wider field. `visible / silhouette` is occlusion alone (the image
-    /// border clips both counts alike), `silhouette / projected` truncation by the border (a
-    /// person closer than the wider field can hold counts as less truncated than it is). They
-    /// are what benchmarks bin detection results by, as KITTI's occlusion and truncation levels.
-    pub fn visibility(&self, t: f64, pose: &gy_geom::Se3, mask: &[u16]) -> Vec<Visibility> {
+    /// How much of each of `instances` (the [`World::labelled_instances`] of the frame rendered
+    /// at time `t` from `pose`) is seen. The instance is rendered alone, with nothing in front
+    /// of it, by a camera with the same focal lengths and a field three times as wide and high,
+    /// centred on the image: it covers `silhouette` pixels of the image, of which `visible` were
+    /// seen, and `projected` in the whole wider field. `visible / silhouette` is occlusion alone
+    /// (the image border clips both counts alike), `silhouette / projected` truncation by the
+    /// border (a person closer than the wider field can hold counts as less truncated than it
+    /// is). They are what benchmarks bin detection results by, as KITTI's occlusion and
+    /// truncation levels.
+    pub fn visibility(&self, t: f64, pose: &gy_geom::Se3, instances: &[LabelledInstance]) -> Vec<Visibility> {
         let cam = &self.camera;
         let (width, height) = (cam.width as usize, cam.height as usize);
         let wide = PinholeCamera {
@@ -81,20 +74,19 @@ impl World {
             cy: cam.cy + cam.height as f64,
             ..*cam
         };
+        // Each instance's triangles, gathered in one pass over the scene and the agents.
         let dynamic = self.dynamic_mesh(t);
-        self.labelled_instances(mask, width, height)
-            .into_iter()
-            .map(|b| {
-                let alone: Vec<_> = self
-                    .scene
-                    .mesh
-                    .triangles
-                    .iter()
-                    .chain(&dynamic.triangles)
-                    .filter(|tri| tri.instance == b.id)
-                    .cloned()
-                    .collect();
-                let g = crate::raster::rasterize(&alone, pose, &wide, crate::render::NEAR);
+        let mut alone: Vec<Vec<Triangle>> = vec![Vec::new(); instances.len()];
+        for tri in self.scene.mesh.triangles.iter().chain(&dynamic.triangles) {
+            if let Some(k) = instances.iter().position(|b| b.id == tri.instance) {
+                alone[k].push(*tri);
+            }
+        }
+        instances
+            .iter()
+            .zip(&alone)
+            .map(|(b, tris)| {
+                let g = crate::raster::rasterize(tris, pose, &wide, crate::render::NEAR);
                 let (mut projected, mut silhouette) = (0, 0);
                 for (i, &tri) in g.triangle.iter().enumerate() {
                     if tri == crate::raster::NO_TRIANGLE {
@@ -128,6 +120,21 @@ pub struct LabelledInstance {
     pub x1: usize,
     pub y1: usize,
     pub visible: usize,
+}
+
+impl LabelledInstance {
+    /// The YOLO label `(class, cx, cy, w, h)` of the box in a `width` x `height` image,
+    /// normalised.
+    pub fn yolo(&self, width: usize, height: usize) -> (u8, f64, f64, f64, f64) {
+        let (w, h) = (width as f64, height as f64);
+        (
+            self.class,
+            (self.x0 + self.x1 + 1) as f64 / 2.0 / w,
+            (self.y0 + self.y1 + 1) as f64 / 2.0 / h,
+            (self.x1 + 1 - self.x0) as f64 / w,
+            (self.y1 + 1 - self.y0) as f64 / h,
+        )
+    }
 }
 
 /// Pixel counts of a labelled instance ([`World::visibility`]): seen, unoccluded in the image,

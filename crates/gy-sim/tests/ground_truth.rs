@@ -199,16 +199,16 @@ fn visibility_files_follow_the_labels_and_tell_occluded_from_whole_objects() {
     assert_eq!(shared, plain);
     assert!(!without.path().join("visibility").exists());
     let (mut labels, mut occluded, mut whole, mut truncated) = (0, 0, 0, 0);
+    let numbers = |bytes: &[u8]| -> Vec<Vec<f64>> {
+        String::from_utf8_lossy(bytes)
+            .lines()
+            .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+            .collect()
+    };
     for (name, bytes) in a.iter().filter(|(k, _)| k.starts_with("labels/")) {
-        let boxes: Vec<Vec<f64>> = String::from_utf8_lossy(bytes)
-            .lines()
-            .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
-            .collect();
+        let boxes = numbers(bytes);
         let vis_name = name.replacen("labels/", "visibility/", 1);
-        let vis: Vec<Vec<f64>> = String::from_utf8_lossy(&a[&vis_name])
-            .lines()
-            .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
-            .collect();
+        let vis = numbers(&a[&vis_name]);
         assert_eq!(vis.len(), boxes.len(), "{vis_name}: a line per label");
         for (v, b) in vis.iter().zip(&boxes) {
             let (share, visible, silhouette, in_frame, projected) = (v[0], v[1], v[2], v[3], v[4]);

@@ -87,11 +87,9 @@ fn a_detection_dataset_at_a_relative_path_names_its_root_absolutely() {
     assert_eq!(root, std::fs::canonicalize(tmp.path().join("det")).unwrap());
 }
 
-#[test]
-fn detection_dataset_and_suite() {
-    let tmp = tempfile::tempdir().unwrap();
-    let det = tmp.path().join("det");
-    let r = gyslam(&[
+/// A 20-image 160x120 detection dataset (seed 2) in `det`, with `extra` options.
+fn small_dataset(det: &std::path::Path, extra: &[&str]) {
+    let mut args = vec![
         "sim",
         "detection-dataset",
         "--seed",
@@ -100,10 +98,18 @@ fn detection_dataset_and_suite() {
         "20",
         "--size",
         "160x120",
-        "--out",
-        det.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    args.extend(["--out", det.to_str().unwrap()]);
+    let r = gyslam(&args);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+#[test]
+fn detection_dataset_and_suite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let det = tmp.path().join("det");
+    small_dataset(&det, &[]);
     let yaml = std::fs::read_to_string(det.join("data.yaml")).unwrap();
     assert!(
         yaml.contains("nc: 3")
@@ -144,20 +150,7 @@ fn detection_dataset_and_suite() {
 fn a_detection_dataset_with_visibility_has_a_line_per_label() {
     let tmp = tempfile::tempdir().unwrap();
     let det = tmp.path().join("det");
-    let r = gyslam(&[
-        "sim",
-        "detection-dataset",
-        "--seed",
-        "2",
-        "--images",
-        "20",
-        "--size",
-        "160x120",
-        "--visibility",
-        "--out",
-        det.to_str().unwrap(),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    small_dataset(&det, &["--visibility"]);
     let mut labels = 0;
     for split in ["train", "val"] {
         for e in std::fs::read_dir(det.join("labels").join(split)).unwrap() {
