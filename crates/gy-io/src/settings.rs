@@ -6,7 +6,7 @@
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
-//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16) and `Detector.Workers`. Unknown keys
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16), `Detector.Workers` and `Detector.ImageSize`. Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 use crate::opencv_yaml::{YamlDoc, YamlValue};
@@ -64,7 +64,15 @@ pub struct DetectorSettings {
     /// detection takes longer than the rest of a frame's work; each frame waits longer (its
     /// latency grows), but more frames are done per second.
     pub workers: usize,
+    /// The network's input size in pixels, the longer side (`Detector.ImageSize`, a multiple of
+    /// 32); `None`: the size the weights were trained at (their metadata). Larger finds smaller
+    /// and more truncated objects and costs time with the square of the size.
+    pub imgsz: Option<usize>,
 }
+
+/// The largest `Detector.ImageSize`: YOLOv5's largest pretrained size (P6 models), well past
+/// real time on a CPU.
+pub const MAX_DETECTOR_IMGSZ: u32 = 1280;
 
 /// `Detector.Precision`: the detector network's arithmetic in the SLAM pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,6 +107,7 @@ impl Default for DetectorSettings {
             timeout_ms: 250.0,
             precision: DetectorPrecision::Auto,
             workers: 2,
+            imgsz: None,
         }
     }
 }
@@ -239,12 +248,26 @@ impl Reader<'_> {
             }
             Some(w) => w as usize,
         };
+        let imgsz_key = "Detector.ImageSize";
+        let imgsz = match self.u32(imgsz_key)? {
+            None => None,
+            Some(n) if n % 32 == 0 && (32..=MAX_DETECTOR_IMGSZ).contains(&n) => Some(n as usize),
+            Some(n) => {
+                let line = self.doc.get(imgsz_key).map_or(0, |e| e.line);
+                return Err(IoError::parse(
+                    self.path,
+                    line,
+                    format!("`{imgsz_key}` must be a multiple of 32 (the network's stride) from 32 to {MAX_DETECTOR_IMGSZ}, found {n}"),
+                ));
+            }
+        };
         Ok(DetectorSettings {
             dynamic_classes,
             conf_threshold,
             timeout_ms,
             precision,
             workers,
+            imgsz,
         })
     }
 
@@ -541,6 +564,12 @@ impl Settings {
             self.detector.precision.name(),
             self.detector.workers
         );
+        if let Some(n) = self.detector.imgsz {
+            let _ = writeln!(
+                s,
+                "# the network's input size (default: the size its weights were trained at)\nDetector.ImageSize: {n}"
+            );
+        }
         s
     }
 }
@@ -691,6 +720,16 @@ mod tests {
                 .unwrap_err()
                 .to_string();
             assert!(e.contains("Detector.Workers"), "{bad}: {e}");
+        }
+        assert_eq!(parse(ORBSLAM3_TUM3).unwrap().detector.imgsz, None);
+        let sized = parse(&format!("{ORBSLAM3_TUM3}Detector.ImageSize: 416\n")).unwrap();
+        assert_eq!(sized.detector.imgsz, Some(416));
+        assert_eq!(parse(&sized.to_orbslam3_yaml()).unwrap().detector, sized.detector);
+        for bad in ["400", "0", "2560", "-32", "big"] {
+            let e = parse(&format!("{ORBSLAM3_TUM3}Detector.ImageSize: {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("Detector.ImageSize"), "{bad}: {e}");
         }
     }
 }

@@ -489,9 +489,11 @@ pub struct RunArgs {
     pub out: PathBuf,
     /// Dynamic-object boxes: `none` (plain ORB-SLAM3-style RGB-D SLAM), `labels` (precomputed
     /// detections in DIR/labels/<rgb stem>.txt, YOLO format with optional confidence), or
-    /// `gy:WEIGHTS.safetensors` (the GY network, nc 3, YOLOv5-named weights, run on every frame
-    /// in its own thread at 320 px; `MODEL:WEIGHTS` for another shipped model or a model YAML).
-    /// Boxes of the settings' Detector.DynamicClasses (default person, robot) are dynamic.
+    /// `gy[:WEIGHTS.safetensors]` (the GY network, nc 3, YOLOv5-named weights, by default the
+    /// shipped models/gy-sim.safetensors, run on every frame in its own thread at the settings'
+    /// Detector.ImageSize, else at the size the weights were trained at; `MODEL:WEIGHTS` for
+    /// another shipped model or a model YAML). Boxes of the settings' Detector.DynamicClasses
+    /// (default person, robot) are dynamic.
     #[arg(long, default_value = "none")]
     pub detector: String,
     /// Turn the dense mapping thread off.
@@ -512,10 +514,10 @@ pub struct RunArgs {
     pub no_local_ba: bool,
     /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method), only
     /// those on the object, keeping the background behind it, with the motion check
-    /// (`box-depth`, the default: with the shipped GY model it is at or ahead of `box` on five
-    /// of the six TUM-like simulator sequences, by up to 24%, and catches the people the
-    /// detector misses, see docs/BENCHMARKS.md), or every feature in boxes whose content
-    /// moves, keeping still ones (`box-still`).
+    /// (`box-depth`, the default: with the shipped GY model its median ATE is below `box`'s on
+    /// all ten simulator suite sequences, 13% lower on their geometric mean, and it catches
+    /// the people the detector misses, see docs/BENCHMARKS.md), or every feature in boxes
+    /// whose content moves, keeping still ones (`box-still`).
     #[arg(long, value_enum, default_value = "box-depth")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
     /// The geometric motion check (also without a detector): a keypoint that lies clearly in

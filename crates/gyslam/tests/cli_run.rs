@@ -503,6 +503,33 @@ fn plain_gy_runs_the_shipped_model() {
     );
     // The simulated walkers are found: most frames have dynamic boxes.
     assert!(s["frames_with_boxes"].as_u64().unwrap() >= 7, "{s}");
+    // At the size the weights were trained at, unless the settings name another.
+    let trained = gy_detect::shipped::shipped_model().unwrap().imgsz;
+    assert_eq!(s["detector_imgsz"], trained, "{s}");
+    let patient = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+    let sized = tmp.path().join("sized.yaml");
+    std::fs::write(&sized, format!("{patient}Detector.ImageSize: 416\n")).unwrap();
+    let r = run_in(
+        &seq,
+        &out,
+        &["--detector", "gy", "--no-dense", "--settings", sized.to_str().unwrap()],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = stats(&out);
+    assert_eq!(s["detector_imgsz"], 416, "{s}");
+    assert!(s["frames_with_boxes"].as_u64().unwrap() >= 7, "{s}");
+    std::fs::write(&sized, format!("{patient}Detector.ImageSize: 400\n")).unwrap();
+    let r = run_in(
+        &seq,
+        &out,
+        &["--detector", "gy", "--no-dense", "--settings", sized.to_str().unwrap()],
+    );
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("Detector.ImageSize") && err.contains("sized.yaml"),
+        "{err}"
+    );
     // A detection slower than Detector.TimeoutMs costs its frame the boxes, not the tracking.
     let slow = tmp.path().join("timeout.yaml");
     std::fs::write(&slow, with_detector_timeout(&original, "0.01")).unwrap();

@@ -261,6 +261,10 @@ pub struct Stats {
     /// The network's precision as it ran (`bf16` on AMX, else `fp32`); absent without one.
     #[serde(skip_serializing_if = "Option::is_none")]
     detector_precision: Option<&'static str>,
+    /// The network's input size as it ran (`Detector.ImageSize`, else the weights' training
+    /// size); absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    detector_imgsz: Option<usize>,
     /// `box`: features inside dynamic boxes are never extracted; `box-depth`: only those on the
     /// object are dropped; `none` without a detector.
     dynamic_filter: &'static str,
@@ -546,6 +550,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         sequential: args.sequential,
         detector: args.detector.clone(),
         detector_precision: source.precision(),
+        detector_imgsz: source.imgsz(),
         dynamic_filter: if source.is_none() {
             "none"
         } else {

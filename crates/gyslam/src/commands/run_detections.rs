@@ -88,8 +88,18 @@ impl BoxSource {
         }
     }
 
-    /// From `--detector`: `none`, `labels`, `gy` (the shipped models/gy-sim.safetensors at its
-    /// training size) or `MODEL:WEIGHTS.safetensors` (`gy:...`; nc 3: person, robot, package).
+    /// The network's input size (the longer side, pixels); `None` without a network. Recorded
+    /// in stats.json beside the precision, for the same reason.
+    pub fn imgsz(&self) -> Option<usize> {
+        match self {
+            BoxSource::Model { detector, .. } => Some(detector.options.imgsz),
+            _ => None,
+        }
+    }
+
+    /// From `--detector`: `none`, `labels`, `gy` (the shipped models/gy-sim.safetensors) or
+    /// `MODEL:WEIGHTS.safetensors` (`gy:...`; nc 3: person, robot, package); a network runs at
+    /// the settings' `Detector.ImageSize`, else at the size its weights were trained at.
     pub fn parse(
         spec: &str,
         sequence: &Path,
@@ -105,14 +115,15 @@ impl BoxSource {
             }),
             "gy" => {
                 let shipped = gy_detect::shipped::shipped_model().map_err(|e| format!("--detector gy: {e}"))?;
-                BoxSource::model(shipped.net, shipped.imgsz, select, timeout, spec)
+                BoxSource::model(shipped.net, select.imgsz.unwrap_or(shipped.imgsz), select, timeout, spec)
             }
             other => match other.split_once(':') {
                 Some((model, weights)) if !model.is_empty() && !weights.is_empty() => {
                     let (net, trained) =
                         crate::commands::detect::network_with_defaults(Some(model), Some(3), Some(Path::new(weights)))
                             .map_err(|e| format!("--detector {other}: {e:#}"))?;
-                    BoxSource::model(net, trained.unwrap_or(MODEL_IMGSZ), select, timeout, other)
+                    let imgsz = select.imgsz.or(trained).unwrap_or(MODEL_IMGSZ);
+                    BoxSource::model(net, imgsz, select, timeout, other)
                 }
                 _ => Err(format!(
                     "--detector {other}: available are `none`, `labels`, `gy` (the shipped model) and `gy:WEIGHTS.safetensors` (or MODEL:WEIGHTS)"
