@@ -131,6 +131,11 @@ pub struct Map {
     points: Vec<Option<MapPoint>>,
     live_keyframes: usize,
     live_points: usize,
+    /// Each erased keyframe's `(parent, T_keyframe_parent)` at erasure, ORB-SLAM's `mTcp` of a
+    /// bad keyframe: frames tracked against a keyframe that keyframe culling later removed
+    /// still follow their parent's later corrections (`SaveTrajectoryTUM` walks up the same
+    /// links), instead of keeping the pose they were tracked with.
+    erased_links: HashMap<KeyFrameId, (KeyFrameId, Se3)>,
 }
 
 impl Map {
@@ -144,6 +149,25 @@ impl Map {
 
     pub fn keyframe(&self, id: KeyFrameId) -> Option<&KeyFrame> {
         self.keyframes.get(id.0 as usize).and_then(Option::as_ref)
+    }
+
+    /// The current world-to-camera pose of keyframe `id`; for an erased keyframe, its pose
+    /// relative to its parent at erasure composed with the parent's current pose (up the
+    /// links until a live keyframe). `None` for an id never added or erased without a parent.
+    pub fn keyframe_pose(&self, id: KeyFrameId) -> Option<Se3> {
+        let mut relative = Se3::identity();
+        let mut k = id;
+        // Each link points to a keyframe erased later or still live, so the walk ends; the
+        // bound only guards against a corrupted map.
+        for _ in 0..=self.erased_links.len() {
+            if let Some(kf) = self.keyframe(k) {
+                return Some(relative * kf.pose);
+            }
+            let &(parent, t_kp) = self.erased_links.get(&k)?;
+            relative *= t_kp;
+            k = parent;
+        }
+        None
     }
 
     pub fn keyframe_mut(&mut self, id: KeyFrameId) -> Option<&mut KeyFrame> {
@@ -325,6 +349,10 @@ impl Map {
             return;
         };
         self.live_keyframes -= 1;
+        if let Some(parent_pose) = kf.parent.and_then(|p| self.keyframe_pose(p)) {
+            let parent = kf.parent.expect("checked above");
+            self.erased_links.insert(id, (parent, kf.pose * parent_pose.inverse()));
+        }
         for (i, p) in kf.points.iter().enumerate() {
             let Some(p) = *p else { continue };
             let empty = match self.point_mut(p) {
@@ -446,5 +474,70 @@ impl Map {
         if kf.parent.is_none() && keyframe.0 > 0 {
             kf.parent = strongest.map(|(k, _)| k);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{test_keypoint, DepthView};
+    use gy_orb::Features;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// Keyframe `id` at `pose` with one keypoint and no map points.
+    fn keyframe(id: KeyFrameId, pose: Se3, rig: &Rig) -> KeyFrame {
+        let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
+        let metres = vec![0.0f32; w * h];
+        let view = DepthView {
+            width: w,
+            height: h,
+            metres: &metres,
+        };
+        let features = Features {
+            keypoints: vec![test_keypoint(100.0, 100.0)],
+            descriptors: vec![[0u8; 32]],
+        };
+        KeyFrame::from_frame(id, &Frame::new(id.0 as u64, 0.0, features, view, rig), pose)
+    }
+
+    fn pose(x: f64, yaw: f64) -> Se3 {
+        Se3::from_parts(
+            Translation3::new(x, 0.1, -0.2),
+            UnitQuaternion::from_euler_angles(0.0, yaw, 0.0),
+        )
+    }
+
+    #[test]
+    fn an_erased_keyframe_follows_its_parent_up_the_links() {
+        let rig = crate::rig::test_rig();
+        let mut map = Map::new(0);
+        let poses = [pose(0.0, 0.0), pose(0.3, 0.1), pose(0.5, 0.25)];
+        for (i, &p) in poses.iter().enumerate() {
+            let id = map.next_keyframe_id();
+            let mut kf = keyframe(id, p, &rig);
+            kf.parent = (i > 0).then(|| KeyFrameId(i as u32 - 1));
+            map.add_keyframe(kf);
+        }
+        // Culling erases the middle keyframe, then the last one (its child, re-parented to 0).
+        map.erase_keyframe(KeyFrameId(1), &rig);
+        assert_eq!(map.keyframe(KeyFrameId(2)).unwrap().parent, Some(KeyFrameId(0)));
+        map.erase_keyframe(KeyFrameId(2), &rig);
+        let close = |a: Se3, b: Se3| {
+            (a.inverse() * b).translation.vector.norm() < 1e-12 && (a.inverse() * b).rotation.angle() < 1e-12
+        };
+        // Nothing moved: the erased keyframes keep their poses.
+        for (i, &p) in poses.iter().enumerate() {
+            assert!(close(map.keyframe_pose(KeyFrameId(i as u32)).unwrap(), p), "{i}");
+        }
+        // Bundle adjustment moves the root: the erased ones move with it, rigidly.
+        let correction = pose(0.05, -0.02);
+        map.keyframe_mut(KeyFrameId(0)).unwrap().pose = poses[0] * correction;
+        for (i, &p) in poses.iter().enumerate() {
+            assert!(
+                close(map.keyframe_pose(KeyFrameId(i as u32)).unwrap(), p * correction),
+                "{i}"
+            );
+        }
+        assert!(map.keyframe_pose(KeyFrameId(7)).is_none());
     }
 }

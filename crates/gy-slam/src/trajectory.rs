@@ -30,7 +30,7 @@ impl FramePoses {
             map_index: outcome.map_index,
             relative: outcome
                 .reference
-                .and_then(|k| map.keyframe(k).map(|kf| (k, pose * kf.pose.inverse()))),
+                .and_then(|k| map.keyframe_pose(k).map(|p| (k, pose * p.inverse()))),
             absolute: pose,
         });
         self.records.push(record);
@@ -45,15 +45,16 @@ impl FramePoses {
     }
 
     /// `(timestamp, camera-to-world)` of every tracked frame. Frames of the active map
-    /// (`active`) follow their reference keyframe's current pose; older maps keep the poses
-    /// they were tracked with.
+    /// (`active`) follow their reference keyframe's current pose (through its parents where
+    /// keyframe culling erased it, as ORB-SLAM's `SaveTrajectoryTUM`); older maps keep the
+    /// poses they were tracked with.
     pub fn camera_to_world(&self, map: &Map, active: usize) -> Vec<(f64, Se3)> {
         self.records
             .iter()
             .flatten()
             .map(|r| {
                 let tcw = match r.relative {
-                    Some((k, rel)) if r.map_index == active => map.keyframe(k).map_or(r.absolute, |kf| rel * kf.pose),
+                    Some((k, rel)) if r.map_index == active => map.keyframe_pose(k).map_or(r.absolute, |p| rel * p),
                     _ => r.absolute,
                 };
                 (r.timestamp, tcw.inverse())
