@@ -10,7 +10,7 @@ right nor wrong). The rows say how much of the gap to a perfect detector is in s
 which a 320-px input barely resolves, and how much in the rest. It also writes a picture of the
 missed large persons (red: the label, green: person detections at conf >= 0.25, blue: others).
 
-Usage: python3 bench/map_by_object_size.py --data DATA.yaml [--gyslam target/release/gyslam]
+Usage: python3 bench/map_by_object_size.py --data DATA.yaml [--gyslam target/release/gyslam] [--weights W] [--imgsz S]
        [--sizes 0,8,16,24,32,48] [--out bench/out/map_by_size]
 Writes OUT/map_by_size.json and OUT/missed_persons.png. Needs numpy and pillow.
 """
@@ -49,11 +49,15 @@ def yolo_line(c, b, width, height, conf=None):
     return s + (f" {conf:.6f}" if conf is not None else "") + "\n"
 
 
-def run_detect(gyslam, images):
-    """`gyslam detect` on a folder at val.py's thresholds: its JSON (one entry per image)."""
-    detect = subprocess.run(
-        [gyslam, "detect", "--source", images, "--conf", "0.001", "--iou", "0.6", "--json"],
-        check=True, capture_output=True, text=True)
+def run_detect(gyslam, images, weights=None, imgsz=None):
+    """`gyslam detect` on a folder at val.py's thresholds: its JSON (one entry per image). The
+    shipped model at its training size unless `weights` or `imgsz` say otherwise."""
+    cmd = [gyslam, "detect", "--source", images, "--conf", "0.001", "--iou", "0.6", "--json"]
+    if weights:
+        cmd += ["--weights", weights]
+    if imgsz:
+        cmd += ["--imgsz", str(imgsz)]
+    detect = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(detect.stdout)
 
 
@@ -94,6 +98,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="data.yaml of a YOLO dataset (its val split is used)")
     ap.add_argument("--gyslam", default="target/release/gyslam")
+    ap.add_argument("--weights", help="weights to score (default: the shipped model)")
+    ap.add_argument("--imgsz", type=int, help="input size (default: the weights' training size)")
     ap.add_argument("--sizes", default="0,8,16,24,32,48", help="shorter-side limits in pixels")
     ap.add_argument("--out", default="bench/out/map_by_size")
     args = ap.parse_args()
@@ -103,7 +109,7 @@ def main():
     if not os.path.isdir(images) or not os.path.isdir(labels):
         sys.exit(f"{args.data}: expected images/val and labels/val beside it")
     os.makedirs(args.out, exist_ok=True)
-    preds = run_detect(args.gyslam, images)
+    preds = run_detect(args.gyslam, images, args.weights, args.imgsz)
     rows = []
     for size in [int(s) for s in args.sizes.split(",")]:
         m, kept_n, ignored_n = map_ignoring(

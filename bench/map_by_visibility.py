@@ -13,7 +13,7 @@ and reports:
   CityPersons' occlusion levels split their benchmarks.
 Writes OUT/map_by_visibility.json and OUT/recall_by_visibility.png.
 
-Usage: python3 bench/map_by_visibility.py --data DATA.yaml [--gyslam target/release/gyslam]
+Usage: python3 bench/map_by_visibility.py --data DATA.yaml [--gyslam target/release/gyslam] [--weights W] [--imgsz S]
        [--shares 0,0.1,0.25,0.5] [--out bench/out/map_by_visibility]
 Needs numpy, pillow and matplotlib.
 """
@@ -68,6 +68,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="data.yaml of a dataset made with --visibility (its val split is used)")
     ap.add_argument("--gyslam", default="target/release/gyslam")
+    ap.add_argument("--weights", help="weights to score (default: the shipped model)")
+    ap.add_argument("--imgsz", type=int, help="input size (default: the weights' training size)")
     ap.add_argument("--shares", default="0,0.1,0.25,0.5", help="visible-share limits for the mAP rows")
     ap.add_argument("--out", default="bench/out/map_by_visibility")
     args = ap.parse_args()
@@ -76,7 +78,7 @@ def main():
     if not os.path.isdir(vis):
         sys.exit(f"{args.data}: no visibility/val beside it (make the dataset with --visibility)")
     os.makedirs(args.out, exist_ok=True)
-    preds = run_detect(args.gyslam, images)
+    preds = run_detect(args.gyslam, images, args.weights, args.imgsz)
     share = {}
     names = ["person", "robot", "package"]
     counts = {kind: {c: [0] * (len(BINS) - 1) for c in range(3)} for kind in ("occ", "trunc")}
