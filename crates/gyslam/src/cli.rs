@@ -514,9 +514,9 @@ pub struct RunArgs {
     pub no_local_ba: bool,
     /// With a detector: drop every feature in a dynamic box (`box`, GY-SLAM's method), only
     /// those on the object, keeping the background behind it, with the motion check
-    /// (`box-depth`, the default: with the shipped GY model its median ATE is below `box`'s on
-    /// all ten simulator suite sequences, 13% lower on their geometric mean, and it catches
-    /// the people the detector misses, see docs/BENCHMARKS.md), or every feature in boxes
+    /// (`box-depth`, the default: with the shipped GY model its median ATE is at or below
+    /// `box`'s on nine or ten of the ten simulator suite sequences in 3-run benchmarks, and it
+    /// catches the people the detector misses, see docs/BENCHMARKS.md), or every feature in boxes
     /// whose content moves, keeping still ones (`box-still`).
     #[arg(long, value_enum, default_value = "box-depth")]
     pub dynamic_filter: crate::commands::run_detections::DynamicFilter,
