@@ -107,10 +107,24 @@ fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
         assert!(inliers > 0 && on_moving <= inliers, "{l}");
     }
     assert!(md.contains("Tracking inliers on moving objects"), "{md}");
-    // Across the suite: box against none, from the same medians as Table 7.
+    // Across the suite: box against none, from the same medians as Table 7. One run a mode,
+    // so the medians are runs.csv's figures (6 decimals; Table 7's 5 decimals of a metre
+    // would leave the ratio of two 3-mm figures uncertain by 0.3%).
     assert!(md.contains("Across sequences"), "{md}");
-    let rmse = |l: &str, col: usize| -> f64 { l.split(',').nth(col).unwrap().parse().unwrap() };
-    let ratios: Vec<f64> = lines[1..].iter().map(|l| rmse(l, 3) / rmse(l, 1)).collect();
+    let run_rmse = |sequence: &str, mode: &str| -> f64 {
+        let l = runs
+            .lines()
+            .find(|l| l.starts_with(&format!("{sequence},{mode},0,")))
+            .unwrap_or_else(|| panic!("{sequence} {mode} in {runs}"));
+        l.split(',').nth(3).unwrap().parse().unwrap()
+    };
+    let ratios: Vec<f64> = lines[1..]
+        .iter()
+        .map(|l| {
+            let sequence = l.split(',').next().unwrap();
+            run_rmse(sequence, "box") / run_rmse(sequence, "none")
+        })
+        .collect();
     let want = (ratios.iter().map(|r| r.ln()).sum::<f64>() / 2.0).exp();
     let across = std::fs::read_to_string(report.join("across_sequences.csv")).unwrap();
     let row = across
