@@ -349,8 +349,7 @@ impl Map {
             return;
         };
         self.live_keyframes -= 1;
-        if let Some(parent_pose) = kf.parent.and_then(|p| self.keyframe_pose(p)) {
-            let parent = kf.parent.expect("checked above");
+        if let Some((parent, parent_pose)) = kf.parent.and_then(|p| Some((p, self.keyframe_pose(p)?))) {
             self.erased_links.insert(id, (parent, kf.pose * parent_pose.inverse()));
         }
         for (i, p) in kf.points.iter().enumerate() {

@@ -115,15 +115,14 @@ impl BoxSource {
             }),
             "gy" => {
                 let shipped = gy_detect::shipped::shipped_model().map_err(|e| format!("--detector gy: {e}"))?;
-                BoxSource::model(shipped.net, select.imgsz.unwrap_or(shipped.imgsz), select, timeout, spec)
+                BoxSource::model(shipped.net, shipped.imgsz, select, timeout, spec)
             }
             other => match other.split_once(':') {
                 Some((model, weights)) if !model.is_empty() && !weights.is_empty() => {
                     let (net, trained) =
                         crate::commands::detect::network_with_defaults(Some(model), Some(3), Some(Path::new(weights)))
                             .map_err(|e| format!("--detector {other}: {e:#}"))?;
-                    let imgsz = select.imgsz.or(trained).unwrap_or(MODEL_IMGSZ);
-                    BoxSource::model(net, imgsz, select, timeout, other)
+                    BoxSource::model(net, trained.unwrap_or(MODEL_IMGSZ), select, timeout, other)
                 }
                 _ => Err(format!(
                     "--detector {other}: available are `none`, `labels`, `gy` (the shipped model) and `gy:WEIGHTS.safetensors` (or MODEL:WEIGHTS)"
@@ -133,12 +132,13 @@ impl BoxSource {
     }
 
     /// A network on `Detector.Workers` one-thread pools of its own, boxes at `conf_threshold`
-    /// and above; bf16 where the CPU has AMX and the settings ask for it or leave it to `auto`
+    /// and above, at `Detector.ImageSize` where the settings name one, else at `trained_imgsz`
+    /// (the weights' training size); bf16 where the CPU has AMX and the settings ask for it or leave it to `auto`
     /// (the default), else fp32 (with a warning where bf16 was asked for: settings files travel
     /// between machines).
     fn model(
         mut net: gy_detect::nn::Network,
-        imgsz: usize,
+        trained_imgsz: usize,
         select: &DetectorSettings,
         timeout: Option<Duration>,
         spec: &str,
@@ -166,7 +166,7 @@ impl BoxSource {
             detector: Arc::new(YoloDetector {
                 net,
                 options: DetectOptions {
-                    imgsz,
+                    imgsz: select.imgsz.unwrap_or(trained_imgsz),
                     conf: select.conf_threshold as f32,
                     ..DetectOptions::default()
                 },
