@@ -78,8 +78,7 @@ pub fn run(args: BenchTrainArgs) -> Result<()> {
     let threads = pool.current_num_threads();
     let device = match args.device {
         TrainDevice::Cpu => "cpu".to_string(),
-        TrainDevice::Cuda => gy_detect::device::select(gy_detect::device::Device::Cuda)
-            .map_err(|e| BadInput(format!("--device cuda: {e}")))?,
+        TrainDevice::Cuda => super::train::open_cuda()?,
     };
     let mut model = TrainModel::new(arch, 1);
     let (bs, s) = (args.batch, args.imgsz);

@@ -72,10 +72,15 @@ impl Monitor for BarMonitor {
     }
 }
 
+/// Opens the GPU for `--device cuda` (training and `bench train`): the device's name, or bad
+/// input naming the flag where the binary was built without CUDA or no GPU answers.
+pub(super) fn open_cuda() -> Result<String, BadInput> {
+    gy_detect::device::select(gy_detect::device::Device::Cuda).map_err(|e| BadInput(format!("--device cuda: {e}")))
+}
+
 pub fn run(args: TrainArgs) -> Result<()> {
     if args.device == TrainDevice::Cuda {
-        let name = gy_detect::device::select(gy_detect::device::Device::Cuda)
-            .map_err(|e| BadInput(format!("--device cuda: {e}")))?;
+        let name = open_cuda()?;
         eprintln!(
             "training on {name}: dense convolutions as cuBLAS products; depthwise filters, CARAFE, \
              the loss and the optimiser on the CPU"
