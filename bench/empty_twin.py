@@ -8,8 +8,8 @@ nothing moves, so it bounds what any dynamic filter can reach on the original (a
 only remove the people's harm, not the scene's own difficulty). This script makes the twin,
 runs `gyslam run --sequential --no-dense` (bit-reproducible) on it with `--detector none` and
 on the original with each requested mode, and plots each run's per-frame position error
-(APE, `gyslam eval ape`, SE(3) alignment or, where the camera only rotates, the first poses
-aligned) over time.
+(APE, `gyslam eval ape`, SE(3) alignment or, where the ground truth leaves it degenerate, the
+first poses aligned) over time.
 
 Usage: python3 bench/empty_twin.py --sequence SUITE/SEQ [--modes none,box,box-depth]
        [--detector gy] [--align auto|se3|origin] [--gyslam target/release/gyslam]
@@ -78,12 +78,18 @@ def load_tum(path):
     return rows
 
 
+class AlignmentError(Exception):
+    pass
+
+
 def per_frame_error(gyslam, gt, est, align, tmp):
     """Per-frame position error (m) after the alignment `gyslam eval ape` makes, against the
     ground-truth pose nearest in time (evo's association, max difference 0.01 s)."""
     flag = ["--align-origin"] if align == "origin" else ["-a"]
     out = subprocess.run([gyslam, "eval", "ape", gt, est, *flag, "--json", "--save-aligned", tmp],
-                         check=True, capture_output=True, text=True)
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        raise AlignmentError(out.stderr.strip())
     summary = json.loads(out.stdout)
     ref = load_tum(gt)
     stamps = [t for t, _ in ref]
@@ -115,16 +121,17 @@ def main():
     ap.add_argument("--modes", default="none,box,box-depth")
     ap.add_argument("--detector", default="gy", help="for the box modes: gy, gy:WEIGHTS or labels")
     ap.add_argument("--align", default="auto", choices=["auto", "se3", "origin"],
-                    help="auto: first poses aligned for a rotating camera (--camera rpy), else SE(3)")
+                    help="auto: SE(3), or the first poses where SE(3) is degenerate")
     ap.add_argument("--gyslam", default="target/release/gyslam")
     ap.add_argument("--out", default="bench/out/empty_twin")
     a = ap.parse_args()
     seq = a.sequence.rstrip("/")
     name = os.path.basename(seq)
     args = sim_command(seq)
+    # auto: SE(3) where the ground truth determines it, else the first poses (as `gyslam bench
+    # slam` decides: a rotation on the spot or a straight drive leaves SE(3) degenerate); the
+    # choice is made on the first run and kept for the others, so they compare.
     align = a.align
-    if align == "auto":
-        align = "origin" if "Rpy" in args or "rpy" in args else "se3"
     os.makedirs(os.path.join(a.out, "runs"), exist_ok=True)
 
     twin = os.path.join(a.out, f"{name}_empty")
@@ -146,9 +153,16 @@ def main():
     for label, path, detector, mode in cases:
         out = os.path.join(a.out, "runs", f"{label}_{mode}")
         stats = run(a.gyslam, path, detector, mode, out)
-        summary, errors = per_frame_error(a.gyslam, twin_gt if path == twin else gt,
-                                          os.path.join(out, "trajectory.txt"), align,
-                                          os.path.join(out, "aligned.txt"))
+        args_err = (a.gyslam, twin_gt if path == twin else gt, os.path.join(out, "trajectory.txt"))
+        aligned = os.path.join(out, "aligned.txt")
+        try:
+            summary, errors = per_frame_error(*args_err, "se3" if align == "auto" else align, aligned)
+            align = "se3" if align == "auto" else align
+        except AlignmentError as e:
+            if align != "auto" or "degenerate" not in str(e):
+                sys.exit(f"gyslam eval ape: {e}")
+            align = "origin"
+            summary, errors = per_frame_error(*args_err, align, aligned)
         results.append({"sequence": label, "mode": mode, "detector": detector, "ate_rmse_mm": summary["rmse"] * 1e3,
                         "tracked": stats["tracked"], "frames": stats["frames"], "keyframes": stats["keyframes"],
                         "map_points": stats["map_points"], "errors": errors})
