@@ -494,6 +494,8 @@ fn plain_gy_runs_the_shipped_model() {
     patient_detector(&seq);
     let r = run_in(&seq, &out, &["--detector", "gy", "--no-dense"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let simulator_only = "trained on gyslam's simulator only";
+    assert!(!String::from_utf8_lossy(&r.stderr).contains(simulator_only));
     let s = stats(&out);
     assert_eq!(s["detector"], "gy");
     assert_eq!(s["detection_failures"], 0);
@@ -543,6 +545,15 @@ fn plain_gy_runs_the_shipped_model() {
     let s = stats(&out);
     assert!(s["detection_failures"].as_u64().unwrap() >= 8, "{s}");
     assert_eq!(s["tracked"], 10, "{s}");
+    // On a sequence that is not the simulator's, the shipped weights come with a warning.
+    std::fs::remove_file(seq.join("instances.txt")).unwrap();
+    let r = run_in(&seq, &out, &["--detector", "gy", "--no-dense", "--max-frames", "2"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains(simulator_only) && err.contains("--detector labels"),
+        "{err}"
+    );
 }
 
 #[test]

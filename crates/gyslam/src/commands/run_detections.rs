@@ -78,6 +78,17 @@ fn detect_in_pool(
     }
 }
 
+/// The shipped weights have seen only the simulator's images; on other images they report
+/// furniture as people and robots (docs/BENCHMARKS.md, "The shipped detector on images that are
+/// not the simulator's"), which starves tracking. Printed when `--detector gy` runs them on a
+/// sequence without the simulator's `instances.txt`.
+const SIMULATOR_ONLY_WARNING: &str = "warning: --detector gy: the shipped models/gy-sim.safetensors is trained on \
+gyslam's simulator only and this sequence is not one of its (no instances.txt); on other images it \
+reports furniture as people and robots (on the ICL living room, no people in it: boxes on every frame, \
+114 of 211 frames tracked, ATE 0.45 m against 0.012 m without a detector). Use weights trained on your \
+camera's images (`gyslam train`, then --detector gy:best.safetensors) or another detector's boxes \
+(--detector labels; scripts/yolox_labels.py writes them from a COCO YOLOX model)";
+
 impl BoxSource {
     /// The network's precision on this CPU (`bf16` or `fp32`); `None` without a network.
     /// Recorded in stats.json: timings and boxes differ between the two.
@@ -115,6 +126,9 @@ impl BoxSource {
             }),
             "gy" => {
                 let shipped = gy_detect::shipped::shipped_model().map_err(|e| format!("--detector gy: {e}"))?;
+                if !sequence.join("instances.txt").is_file() {
+                    eprintln!("{}", SIMULATOR_ONLY_WARNING);
+                }
                 BoxSource::model(shipped.net, shipped.imgsz, select, timeout, spec)
             }
             other => match other.split_once(':') {
