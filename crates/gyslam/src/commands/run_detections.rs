@@ -84,8 +84,8 @@ fn detect_in_pool(
 /// sequence without the simulator's `instances.txt`.
 const SIMULATOR_ONLY_WARNING: &str = "warning: --detector gy: the shipped models/gy-sim.safetensors is trained on \
 gyslam's simulator only and this sequence is not one of its (no instances.txt); on other images it \
-reports furniture as people and robots (on the ICL living room, no people in it: boxes on every frame, \
-114 of 211 frames tracked, ATE 0.45 m against 0.012 m without a detector). Use weights trained on your \
+reports furniture as people and robots (on the ICL living room, no people in it: boxes on 210 of 211 \
+frames, 93 tracked, ATE 0.83 m against 0.012 m without a detector). Use weights trained on your \
 camera's images (`gyslam train`, then --detector gy:best.safetensors) or another detector's boxes \
 (--detector labels; scripts/yolox_labels.py writes them from a COCO YOLOX model)";
 
