@@ -78,19 +78,26 @@ def load_tum(path):
     return rows
 
 
-class AlignmentError(Exception):
-    pass
+def eval_ape(gyslam, gt, est, align, tmp):
+    """`gyslam eval ape` with the alignment asked for; "auto" is SE(3), or the first poses
+    where the ground truth leaves SE(3) degenerate (as `gyslam bench slam` chooses). Returns the
+    alignment used and the JSON summary; the aligned trajectory goes to `tmp`."""
+    for choice in (["se3", "origin"] if align == "auto" else [align]):
+        flag = ["--align-origin"] if choice == "origin" else ["-a"]
+        out = subprocess.run([gyslam, "eval", "ape", gt, est, *flag, "--json", "--save-aligned", tmp],
+                             capture_output=True, text=True)
+        if out.returncode == 0:
+            return choice, json.loads(out.stdout)
+        if align != "auto" or "degenerate" not in out.stderr:
+            break
+    sys.exit(f"gyslam eval ape {gt} {est}: {out.stderr.strip()}")
 
 
 def per_frame_error(gyslam, gt, est, align, tmp):
     """Per-frame position error (m) after the alignment `gyslam eval ape` makes, against the
-    ground-truth pose nearest in time (evo's association, max difference 0.01 s)."""
-    flag = ["--align-origin"] if align == "origin" else ["-a"]
-    out = subprocess.run([gyslam, "eval", "ape", gt, est, *flag, "--json", "--save-aligned", tmp],
-                         capture_output=True, text=True)
-    if out.returncode != 0:
-        raise AlignmentError(out.stderr.strip())
-    summary = json.loads(out.stdout)
+    ground-truth pose nearest in time (evo's association, max difference 0.01 s). Returns the
+    alignment used (see `eval_ape`), the summary and the errors."""
+    align, summary = eval_ape(gyslam, gt, est, align, tmp)
     ref = load_tum(gt)
     stamps = [t for t, _ in ref]
     errors = []
@@ -102,7 +109,7 @@ def per_frame_error(gyslam, gt, est, align, tmp):
             continue
         q = ref[j][1]
         errors.append((t, sum((a - b) ** 2 for a, b in zip(p, q)) ** 0.5))
-    return summary, errors
+    return align, summary, errors
 
 
 def run(gyslam, sequence, detector, mode, out):
@@ -128,9 +135,6 @@ def main():
     seq = a.sequence.rstrip("/")
     name = os.path.basename(seq)
     args = sim_command(seq)
-    # auto: SE(3) where the ground truth determines it, else the first poses (as `gyslam bench
-    # slam` decides: a rotation on the spot or a straight drive leaves SE(3) degenerate); the
-    # choice is made on the first run and kept for the others, so they compare.
     align = a.align
     os.makedirs(os.path.join(a.out, "runs"), exist_ok=True)
 
@@ -153,16 +157,10 @@ def main():
     for label, path, detector, mode in cases:
         out = os.path.join(a.out, "runs", f"{label}_{mode}")
         stats = run(a.gyslam, path, detector, mode, out)
-        args_err = (a.gyslam, twin_gt if path == twin else gt, os.path.join(out, "trajectory.txt"))
-        aligned = os.path.join(out, "aligned.txt")
-        try:
-            summary, errors = per_frame_error(*args_err, "se3" if align == "auto" else align, aligned)
-            align = "se3" if align == "auto" else align
-        except AlignmentError as e:
-            if align != "auto" or "degenerate" not in str(e):
-                sys.exit(f"gyslam eval ape: {e}")
-            align = "origin"
-            summary, errors = per_frame_error(*args_err, align, aligned)
+        # The first run settles "auto"; the others use its choice, so they compare.
+        align, summary, errors = per_frame_error(a.gyslam, twin_gt if path == twin else gt,
+                                                 os.path.join(out, "trajectory.txt"), align,
+                                                 os.path.join(out, "aligned.txt"))
         results.append({"sequence": label, "mode": mode, "detector": detector, "ate_rmse_mm": summary["rmse"] * 1e3,
                         "tracked": stats["tracked"], "frames": stats["frames"], "keyframes": stats["keyframes"],
                         "map_points": stats["map_points"], "errors": errors})

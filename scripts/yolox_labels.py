@@ -53,6 +53,10 @@ def decode(out, size, strides=(8, 16, 32)):
     return boxes
 
 
+def area(b):
+    return (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])
+
+
 def nms(xyxy, scores, iou):
     order = scores.argsort()[::-1]
     keep = []
@@ -64,7 +68,6 @@ def nms(xyxy, scores, iou):
         xx2 = np.minimum(xyxy[i, 2], xyxy[order[1:], 2])
         yy2 = np.minimum(xyxy[i, 3], xyxy[order[1:], 3])
         inter = np.clip(xx2 - xx1, 0, None) * np.clip(yy2 - yy1, 0, None)
-        area = lambda b: (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])  # noqa: E731
         union = area(xyxy[i]) + area(xyxy[order[1:]]) - inter
         order = order[1:][inter / np.maximum(union, 1e-9) <= iou]
     return keep

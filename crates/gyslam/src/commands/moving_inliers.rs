@@ -26,6 +26,15 @@ pub struct MovingInlierStats {
     pub share: f64,
 }
 
+/// The simulator's per-sequence instance list: its presence is what marks a sequence as one
+/// `gyslam sim` made.
+const INSTANCES_FILE: &str = "instances.txt";
+
+/// Whether the sequence at `root` is a simulated one (it carries `instances.txt`).
+pub fn is_simulated(root: &Path) -> bool {
+    root.join(INSTANCES_FILE).is_file()
+}
+
 /// The ids of the moving instances, from `instances.txt`; `None` when the file is absent.
 /// A line that does not read as `id class dynamic` is an error naming the file and line.
 pub fn moving_instances(path: &Path) -> Result<Option<HashSet<u16>>, String> {
@@ -70,7 +79,7 @@ pub fn count(
     sequence: &TumSequence,
     inliers: &[(usize, Vec<(f32, f32)>)],
 ) -> Result<Option<MovingInlierStats>, String> {
-    let Some(moving) = moving_instances(&sequence.root.join("instances.txt"))? else {
+    let Some(moving) = moving_instances(&sequence.root.join(INSTANCES_FILE))? else {
         return Ok(None);
     };
     let mut stats = MovingInlierStats {

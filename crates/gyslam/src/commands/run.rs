@@ -342,7 +342,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     params.motion_check = motion_check.then(MotionCheckParams::default);
     // Simulator sequences know which pixels move: each tracked frame's inlier pixels are kept
     // to count those on moving objects after the run.
-    let know_moving = sequence.root.join("instances.txt").is_file();
+    let know_moving = super::moving_inliers::is_simulated(&sequence.root);
     params.report_inlier_pixels = know_moving;
     let mut tracker = Tracker::new(rig, params, options, !args.sequential);
     let mut poses = FramePoses::default();

@@ -126,7 +126,7 @@ impl BoxSource {
             }),
             "gy" => {
                 let shipped = gy_detect::shipped::shipped_model().map_err(|e| format!("--detector gy: {e}"))?;
-                if !sequence.join("instances.txt").is_file() {
+                if !super::moving_inliers::is_simulated(sequence) {
                     eprintln!("{}", SIMULATOR_ONLY_WARNING);
                 }
                 BoxSource::model(shipped.net, shipped.imgsz, select, timeout, spec)
