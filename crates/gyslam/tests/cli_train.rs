@@ -165,6 +165,9 @@ fn resume_continues_exactly() {
     let other = train(&data, &b, &["--epochs", "3", "--resume", "--seed", "9"]);
     assert_eq!(other.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&other.stderr).contains("seed"));
+    let other = train(&data, &b, &["--epochs", "3", "--resume", "--ema-decay", "0.99"]);
+    assert_eq!(other.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("--ema-decay 0.9999"));
 }
 
 #[test]
@@ -206,6 +209,8 @@ fn bad_datasets_are_reported_not_panicked_on() {
     // then stops at the image size, before any training.
     for (extra, needle) in [
         (&["--imgsz", "100"][..], "multiple of 32"),
+        (&["--ema-decay", "1.5"][..], "--ema-decay must be in [0, 1)"),
+        (&["--ema-tau", "0"][..], "--ema-tau must be a positive"),
         (&["--device", "cuda", "--imgsz", "100"][..], "CUDA"),
     ] {
         let mut args = vec!["--epochs", "1"];

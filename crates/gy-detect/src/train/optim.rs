@@ -139,27 +139,59 @@ impl Sgd {
     }
 }
 
-/// yolov5's ModelEMA: `decay * (1 - exp(-updates / 2000))`, over parameters and buffers.
+/// The EMA's schedule: after `updates` optimizer steps its decay is
+/// `decay * (1 - exp(-updates / tau))`.
+///
+/// yolov5 fixes decay 0.9999 and tau 2000 steps ([`EmaHyp::YOLOV5`], the default), made for
+/// runs of 10^5 steps and more. A short run never gets near that decay: with accumulation to
+/// a nominal batch of 64, an epoch of 3600 images at batch 16 is 56 steps, and after a
+/// 10-epoch fine-tune (563 steps) the decay is 0.24, so the "EMA" is in effect the raw weights
+/// of the last step or two. A short run takes a smaller `tau` and `decay` (0.99 averages over
+/// about the last 100 steps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmaHyp {
+    pub decay: f64,
+    pub tau: f64,
+}
+
+impl EmaHyp {
+    pub const YOLOV5: EmaHyp = EmaHyp {
+        decay: 0.9999,
+        tau: 2000.0,
+    };
+
+    /// The decay after `updates` steps.
+    pub fn at(&self, updates: u64) -> f64 {
+        self.decay * (1.0 - (-(updates as f64) / self.tau).exp())
+    }
+}
+
+impl Default for EmaHyp {
+    fn default() -> EmaHyp {
+        EmaHyp::YOLOV5
+    }
+}
+
+/// yolov5's ModelEMA over parameters and buffers, with the schedule of [`EmaHyp`].
 #[derive(Debug, Clone)]
 pub struct Ema {
     pub model: ParamStore,
     pub updates: u64,
+    pub hyp: EmaHyp,
 }
 
 impl Ema {
-    pub const DECAY: f64 = 0.9999;
-    pub const TAU: f64 = 2000.0;
-
-    pub fn new(model: &ParamStore) -> Ema {
+    pub fn new(model: &ParamStore, hyp: EmaHyp) -> Ema {
         Ema {
             model: model.clone(),
             updates: 0,
+            hyp,
         }
     }
 
     pub fn update(&mut self, model: &ParamStore) {
         self.updates += 1;
-        let d = (Self::DECAY * (1.0 - (-(self.updates as f64) / Self::TAU).exp())) as f32;
+        let d = self.hyp.at(self.updates) as f32;
         for (e, m) in self.model.values_mut().zip(model.values()) {
             e.iter_mut().zip(m).for_each(|(a, &b)| *a = d * *a + (1.0 - d) * b);
         }
@@ -208,5 +240,26 @@ mod tests {
         sgd.step(&mut store, &step);
         // g' = 0.5 + 0.0886 = 0.5886, buf = 0.54 + 0.5886 = 1.1286, p = 0.886 - 0.1 * (0.5886 + 1.01574)
         assert!((store.params[0].value[0] - (0.886 - 0.1 * (0.5886 + 0.9 * 1.1286))).abs() < 1e-6);
+    }
+
+    #[test]
+    fn ema_follows_its_schedule() {
+        assert!((EmaHyp::YOLOV5.at(563) - 0.9999 * (1.0 - (-563.0f64 / 2000.0).exp())).abs() < 1e-15);
+        let short = EmaHyp { decay: 0.99, tau: 50.0 };
+        let mut store = ParamStore::default();
+        store.add_param("w".into(), vec![1], vec![0.0], Group::Weight);
+        let mut ema = Ema::new(&store, short);
+        let mut expect = 0.0f64;
+        for step in 1..=2000u64 {
+            store.params[0].value[0] = step as f32;
+            ema.update(&store);
+            let d = short.at(step);
+            expect = d * expect + (1.0 - d) * step as f64;
+        }
+        assert_eq!(ema.updates, 2000);
+        assert!((ema.model.params[0].value[0] as f64 - expect).abs() < 1e-3 * expect);
+        // Once warm, the average of a steady ramp lags it by decay / (1 - decay) = 99 steps.
+        let lag = 2000.0 - ema.model.params[0].value[0];
+        assert!((lag - 99.0).abs() < 1.0, "lag {lag}");
     }
 }

@@ -11,7 +11,7 @@ use super::data::Sample;
 use super::graph::{Batch, Graph};
 use super::loss_grad::loss_and_grad;
 use super::model::TrainModel;
-use super::optim::{Ema, OptimHyp, Schedule, Sgd};
+use super::optim::{Ema, EmaHyp, OptimHyp, Schedule, Sgd};
 use super::val::{validate, ValOptions, ValResult};
 use crate::arch::Architecture;
 use crate::loss::{LossConfig, LossGains, LossValue, Target};
@@ -38,6 +38,8 @@ pub struct TrainConfig {
     pub hyp: Hyp,
     pub optim: OptimHyp,
     pub loss: LossGains,
+    /// The EMA's schedule (yolov5's by default).
+    pub ema: EmaHyp,
     /// Stop after this many epochs of this invocation, as an interruption would.
     pub stop_after: Option<usize>,
 }
@@ -126,7 +128,7 @@ impl Trainer {
         let sgd = Sgd::new(&model.params, schedule.weight_decay());
         let loss_cfg = LossConfig::scaled(&cfg.loss, model.arch.anchors.len(), model.arch.nc, cfg.imgsz);
         Trainer {
-            ema: Ema::new(&model.params),
+            ema: Ema::new(&model.params, cfg.ema),
             model,
             sgd,
             schedule,
@@ -152,7 +154,7 @@ impl Trainer {
                 "no tensor fits this model (names and shapes as yolov5's state dict)".into(),
             )));
         }
-        self.ema = Ema::new(&self.model.params);
+        self.ema = Ema::new(&self.model.params, self.cfg.ema);
         Ok((copied, total))
     }
 
@@ -379,6 +381,8 @@ impl Trainer {
             ("ni", c.ni.to_string()),
             ("last_opt_step", c.last_opt_step.to_string()),
             ("ema_updates", self.ema.updates.to_string()),
+            ("ema_decay", format!("{:e}", self.cfg.ema.decay)),
+            ("ema_tau", format!("{:e}", self.cfg.ema.tau)),
             ("best_fitness", format!("{:e}", c.best_fitness)),
             ("epochs", self.cfg.epochs.to_string()),
             ("batch", self.cfg.batch.to_string()),
@@ -418,6 +422,28 @@ impl Trainer {
                     num(k)?
                 )));
             }
+        }
+        // States written before the EMA's schedule was a setting used yolov5's.
+        let saved_or = |k: &str, default: f64| -> Result<f64, TrainError> {
+            if w.metadata.contains_key(k) {
+                num(k)
+            } else {
+                Ok(default)
+            }
+        };
+        let saved_ema = EmaHyp {
+            decay: saved_or("ema_decay", EmaHyp::YOLOV5.decay)?,
+            tau: saved_or("ema_tau", EmaHyp::YOLOV5.tau)?,
+        };
+        if saved_ema != self.cfg.ema {
+            return Err(TrainError::Resume(format!(
+                "{}: the run was started with --ema-decay {} --ema-tau {}, not {} and {}",
+                path.display(),
+                saved_ema.decay,
+                saved_ema.tau,
+                self.cfg.ema.decay,
+                self.cfg.ema.tau
+            )));
         }
         if meta("model")? != &self.cfg.model_name {
             return Err(TrainError::Resume(format!(

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use gy_detect::train::autoanchor::check_anchors;
 use gy_detect::train::data::{load_split, DataConfig, Sample};
 use gy_detect::train::hyp::{parse_hyp, HypFile};
+use gy_detect::train::optim::EmaHyp;
 use gy_detect::train::trainer::{BatchReport, EpochReport, Monitor, TrainConfig, Trainer};
 use gy_detect::{Architecture, ModelConfig};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -109,6 +110,16 @@ fn train(args: TrainArgs) -> Result<()> {
         }
         None => HypFile::default(),
     };
+    if !(0.0..1.0).contains(&args.ema_decay) {
+        return Err(BadInput(format!("--ema-decay must be in [0, 1), found {}", args.ema_decay)).into());
+    }
+    if !(args.ema_tau.is_finite() && args.ema_tau > 0.0) {
+        return Err(BadInput(format!(
+            "--ema-tau must be a positive number of steps, found {}",
+            args.ema_tau
+        ))
+        .into());
+    }
     let cfg = ModelConfig::load(&args.model).map_err(|e| BadInput(e.to_string()))?;
     let arch = Architecture::from_config(&cfg, Some(data.nc)).map_err(|e| BadInput(e.to_string()))?;
     let load = |name: &str, dir: &std::path::Path| -> Result<_> {
@@ -146,6 +157,10 @@ fn train(args: TrainArgs) -> Result<()> {
         hyp: hyp.augment,
         optim: hyp.optim,
         loss: hyp.loss,
+        ema: EmaHyp {
+            decay: args.ema_decay,
+            tau: args.ema_tau,
+        },
         stop_after: args.stop_after,
     };
     let mut trainer = Trainer::new(config, arch, train_split.samples.len());
