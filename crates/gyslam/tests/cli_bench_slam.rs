@@ -190,3 +190,49 @@ fn bad_modes_and_empty_suites_are_bad_input() {
         assert_eq!(r.status.code(), Some(2), "{}", String::from_utf8_lossy(&r.stderr));
     }
 }
+
+/// The shipped detector's "simulator only" warning comes once for a sequence that is not
+/// simulated, however many runs the benchmark makes of it.
+#[test]
+fn the_simulator_only_warning_comes_once_per_sequence() {
+    if !gy_detect::shipped::available() {
+        eprintln!("skipped: models/gy-sim.safetensors was absent at build time");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let suite = tmp.path().join("suite");
+    let seq = suite.join("walk_rpy");
+    let r = gyslam(&[
+        "sim",
+        "--camera",
+        "rpy",
+        "--agents",
+        "walking",
+        "--frames",
+        "12",
+        "--seed",
+        "5",
+        "--out",
+        seq.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    std::fs::remove_file(seq.join("instances.txt")).unwrap();
+    let r = gyslam(&[
+        "bench",
+        "slam",
+        "--suite",
+        suite.to_str().unwrap(),
+        "--runs",
+        "2",
+        "--modes",
+        "box",
+        "--detector",
+        "gy",
+        "--out",
+        tmp.path().join("report").to_str().unwrap(),
+        "--sequential",
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert_eq!(err.matches("trained on gyslam's simulator only").count(), 1, "{err}");
+}

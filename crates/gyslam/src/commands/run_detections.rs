@@ -89,6 +89,20 @@ frames, 93 tracked, ATE 0.83 m against 0.012 m without a detector). Use weights 
 camera's images (`gyslam train`, then --detector gy:best.safetensors) or another detector's boxes \
 (--detector labels; scripts/yolox_labels.py writes them from a COCO YOLOX model)";
 
+/// [`SIMULATOR_ONLY_WARNING`] once for each sequence a process opens: `bench slam` builds a
+/// detector for every run of a sequence, and one warning says it.
+fn warn_once_per_sequence(sequence: &Path) {
+    static WARNED: std::sync::Mutex<std::collections::BTreeSet<std::path::PathBuf>> =
+        std::sync::Mutex::new(std::collections::BTreeSet::new());
+    let first = WARNED
+        .lock()
+        .map(|mut warned| warned.insert(sequence.to_path_buf()))
+        .unwrap_or(true);
+    if first {
+        eprintln!("{}", SIMULATOR_ONLY_WARNING);
+    }
+}
+
 impl BoxSource {
     /// The network's precision on this CPU (`bf16` or `fp32`); `None` without a network.
     /// Recorded in stats.json: timings and boxes differ between the two.
@@ -127,7 +141,7 @@ impl BoxSource {
             "gy" => {
                 let shipped = gy_detect::shipped::shipped_model().map_err(|e| format!("--detector gy: {e}"))?;
                 if !super::moving_inliers::is_simulated(sequence) {
-                    eprintln!("{}", SIMULATOR_ONLY_WARNING);
+                    warn_once_per_sequence(sequence);
                 }
                 BoxSource::model(shipped.net, shipped.imgsz, select, timeout, spec)
             }
