@@ -10,7 +10,7 @@ fn gyslam(args: &[&str]) -> Output {
         .expect("gyslam runs")
 }
 
-fn simulate(dir: &Path, camera: &str) {
+fn simulate(dir: &Path, camera: &str, frames: usize) {
     let r = gyslam(&[
         "sim",
         "--camera",
@@ -18,7 +18,7 @@ fn simulate(dir: &Path, camera: &str) {
         "--agents",
         "walking",
         "--frames",
-        "40",
+        &frames.to_string(),
         "--seed",
         "5",
         "--out",
@@ -31,8 +31,8 @@ fn simulate(dir: &Path, camera: &str) {
 fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
     let tmp = tempfile::tempdir().unwrap();
     let suite = tmp.path().join("suite");
-    simulate(&suite.join("walk_half"), "halfsphere");
-    simulate(&suite.join("walk_rpy"), "rpy");
+    simulate(&suite.join("walk_half"), "halfsphere", 40);
+    simulate(&suite.join("walk_rpy"), "rpy", 40);
     std::fs::create_dir_all(suite.join("not_a_sequence")).unwrap();
     let report = tmp.path().join("report");
     let r = gyslam(&[
@@ -202,20 +202,7 @@ fn the_simulator_only_warning_comes_once_per_sequence() {
     let tmp = tempfile::tempdir().unwrap();
     let suite = tmp.path().join("suite");
     let seq = suite.join("walk_rpy");
-    let r = gyslam(&[
-        "sim",
-        "--camera",
-        "rpy",
-        "--agents",
-        "walking",
-        "--frames",
-        "12",
-        "--seed",
-        "5",
-        "--out",
-        seq.to_str().unwrap(),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    simulate(&seq, "rpy", 12);
     std::fs::remove_file(seq.join("instances.txt")).unwrap();
     let r = gyslam(&[
         "bench",
