@@ -637,10 +637,10 @@ pub struct TrainArgs {
     /// with decay D * (1 - exp(-n / TAU)). yolov5's 0.9999 and 2000 are made for runs of 10^5
     /// steps; a fine-tune of a few hundred steps (an epoch of 3600 images at batch 16 is 56
     /// steps) wants e.g. 0.99 and 50, else its "EMA" is the last step's raw weights.
-    #[arg(long, default_value_t = 0.9999, value_name = "D")]
+    #[arg(long, default_value_t = gy_detect::train::optim::EmaHyp::YOLOV5.decay, value_name = "D")]
     pub ema_decay: f64,
     /// The EMA's warm-up in optimizer steps (TAU above).
-    #[arg(long, default_value_t = 2000.0, value_name = "TAU")]
+    #[arg(long, default_value_t = gy_detect::train::optim::EmaHyp::YOLOV5.tau, value_name = "TAU")]
     pub ema_tau: f64,
     /// Stop after this many epochs as if interrupted (tests of --resume).
     #[arg(long, hide = true)]

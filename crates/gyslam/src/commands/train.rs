@@ -93,6 +93,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.batch == 0 || args.epochs == 0 {
         return Err(BadInput("--batch and --epochs must be at least 1".into()).into());
     }
+    if !(0.0..1.0).contains(&args.ema_decay) {
+        return Err(BadInput(format!("--ema-decay must be in [0, 1), found {}", args.ema_decay)).into());
+    }
+    if !(args.ema_tau.is_finite() && args.ema_tau > 0.0) {
+        return Err(BadInput(format!(
+            "--ema-tau must be a positive number of steps, found {}",
+            args.ema_tau
+        ))
+        .into());
+    }
     let threads = args.workers.unwrap_or(0);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -110,16 +120,6 @@ fn train(args: TrainArgs) -> Result<()> {
         }
         None => HypFile::default(),
     };
-    if !(0.0..1.0).contains(&args.ema_decay) {
-        return Err(BadInput(format!("--ema-decay must be in [0, 1), found {}", args.ema_decay)).into());
-    }
-    if !(args.ema_tau.is_finite() && args.ema_tau > 0.0) {
-        return Err(BadInput(format!(
-            "--ema-tau must be a positive number of steps, found {}",
-            args.ema_tau
-        ))
-        .into());
-    }
     let cfg = ModelConfig::load(&args.model).map_err(|e| BadInput(e.to_string()))?;
     let arch = Architecture::from_config(&cfg, Some(data.nc)).map_err(|e| BadInput(e.to_string()))?;
     let load = |name: &str, dir: &std::path::Path| -> Result<_> {
