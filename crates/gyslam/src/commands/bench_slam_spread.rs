@@ -4,8 +4,8 @@
 //! millimetres of ATE a median of three swings by 10-40% between benchmarks
 //! (docs/BENCHMARKS.md); "mode A is worse than mode B on this sequence" needs a test, not two
 //! medians. The test is the Mann-Whitney U test (rank sum, two-sided, as
-//! scipy.stats.mannwhitneyu's default: exact for up to 8 runs a side without ties, the normal
-//! approximation with tie correction and continuity otherwise): it assumes nothing about the
+//! scipy.stats.mannwhitneyu's default: exact without ties when a side has at most 8 runs, the
+//! normal approximation with tie correction and continuity otherwise): it assumes nothing about the
 //! error's distribution, and the runs' ATE has heavy tails (a run that loses track costs 10x).
 //! The approximation is statrs's; the exact p is computed here, because statrs 0.19.1's exact
 //! branch returns the complement for equal sample sizes (1 - 1/252 instead of 2/252 for five
@@ -68,7 +68,7 @@ impl RankTest {
         let mut pooled: Vec<f64> = a.iter().chain(b).copied().collect();
         pooled.sort_by(f64::total_cmp);
         let ties = pooled.windows(2).any(|w| w[0] == w[1]);
-        let p = if !ties && a.len() <= 8 && b.len() <= 8 {
+        let p = if !ties && a.len().min(b.len()) <= 8 {
             let larger = u.max((a.len() * b.len()) as f64 - u) as usize;
             (2.0 * exact_upper_tail(a.len(), b.len(), larger)).min(1.0)
         } else {
@@ -184,6 +184,12 @@ mod tests {
         assert!((t.p - 0.063_602_569_620_753_67).abs() < 1e-9, "{t:?}");
         let t = RankTest::of(&[2.0, 2.0, 2.0], &[2.0, 2.0, 2.0]).unwrap();
         assert!((t.p - 1.0).abs() < 1e-12, "{t:?}");
+        // Ten runs against three, no ties: still exact, as scipy decides by the smaller side
+        // (0.468531; its normal approximation would give 0.4469).
+        let ten = [1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 7.5, 8.5, 9.5, 10.5];
+        let t = RankTest::of(&ten, &[3.0, 9.0, 11.0]).unwrap();
+        assert_eq!(t.u, 10.0);
+        assert!((t.p - 0.468_531_468_531_468_5).abs() < 1e-12, "{t:?}");
         assert_eq!(RankTest::of(&[], &[1.0]), None);
     }
 }
