@@ -18,7 +18,7 @@ script runs them the same way every time:
    without ties when a side has up to 8 runs, else the normal approximation with tie correction and
    continuity), and the median ms a frame;
 4. issue 8's rules for each file: box-depth not behind box at p < 0.05 on any sequence, ahead
-   of it on the sitting ones, and ms_per_frame.total <= 33 ms.
+   of it on the sitting ones, and ms_per_frame.total <= 33 ms (threaded runs only).
 
 Usage: python3 bench/compare_detectors.py --weights SHIPPED.safetensors,NEW.safetensors
        [--names shipped,new] --heldout A/data.yaml[,B/data.yaml] --suite SUITE_DIR
@@ -124,6 +124,8 @@ def main():
     ap.add_argument("--sequences", default=CLOSE_SEQUENCES,
                     help="comma-separated sequence folders (default: the four where box and box-depth are close)")
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--sequential", action="store_true",
+                    help="bit-reproducible runs (one is enough); for many sequences, e.g. a set of seeds")
     ap.add_argument("--max-frames", type=int, help="stop each run after this many frames (a quick try of the script)")
     ap.add_argument("--gyslam", default="target/release/gyslam")
     ap.add_argument("--out", default="bench/out/compare_detectors")
@@ -161,6 +163,8 @@ def main():
                    "--modes", "box,box-depth", "--detector", f"gy:{w}", "--out", report]
             if a.max_frames:
                 cmd += ["--max-frames", str(a.max_frames)]
+            if a.sequential:
+                cmd.append("--sequential")
             run(cmd)
             file_ate, file_ms = read_runs(report)
             for (seq, mode), values in file_ate.items():
@@ -169,6 +173,7 @@ def main():
             print(f"{name} on {s}: box {spread(ate[(name, s, 'box')])} mm, "
                   f"box-depth {spread(ate[(name, s, 'box-depth')])} mm", flush=True)
 
+    sequential = a.sequential
     rows, rules = [], {}
     for name in names:
         problems = []
@@ -189,7 +194,7 @@ def main():
                 problems.append(f"box-depth behind box on {s} ({ratio:.2f}x, p {p:.2g})")
             if "sitting" in s and ratio >= 1.0:
                 problems.append(f"box-depth not ahead of box on {s} ({ratio:.2f}x)")
-            if row["ms_total"] > BUDGET_MS:
+            if not sequential and row["ms_total"] > BUDGET_MS:  # one thread runs the stages in turn
                 problems.append(f"{row['ms_total']:.1f} ms a frame on {s} (budget {BUDGET_MS:.0f})")
         rules[name] = problems
 
@@ -197,14 +202,16 @@ def main():
     lines = ["# Detector files side by side", "",
              f"`python3 bench/compare_detectors.py --weights {a.weights} --names {','.join(names)} "
              f"--heldout {a.heldout} --suite {a.suite} --sequences {a.sequences} --runs {a.runs}"
-             + (f" --max-frames {a.max_frames}" if a.max_frames else "") + "`", "",
+             + (f" --max-frames {a.max_frames}" if a.max_frames else "")
+             + (" --sequential" if a.sequential else "") + "`", "",
              "## Held-out mAP (`gyslam val`, val.py's thresholds)", "",
              "| file | " + " | ".join(f"{d}: mAP@0.5 / @0.5:0.95" for d in heldout) + " |",
              "|---|" + "---|" * len(heldout)]
     for name in names:
         cells = [f"{maps[(name, d)]['map50']:.3f} / {maps[(name, d)]['map']:.3f}" for d in heldout]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", f"## SLAM: ATE RMSE in mm, median [min-max] of {a.runs} threaded runs", "",
+    kind = "sequential" if a.sequential else "threaded"
+    lines += ["", f"## SLAM: ATE RMSE in mm, median [min-max] of {a.runs} {kind} runs", "",
               "| sequence | file | box | box-depth | box-depth / box (p) | box-depth / "
               f"{names[0]}'s (p) | box-depth ms a frame |", "|---|---|---|---|---|---|---|"]
     for row in sorted(rows, key=lambda r: (sequences.index(r["sequence"]), names.index(r["file"]))):
@@ -213,6 +220,14 @@ def main():
         lines.append(f"| {short(row['sequence'])} | {row['file']} | {spread(row['box'])} | "
                      f"{spread(row['box_depth'])} | {row['box_depth_over_box']:.2f} ({row['p']:.2g}) | "
                      f"{ref} | {row['ms_total']:.1f} |")
+    across = across_sequences(names, sequences, ate)
+    lines += ["", "## Across the sequences: geometric mean of the ratios of medians (ratio < 1 on how many)", "",
+              f"| file | box-depth / box | box-depth / {names[0]}'s box-depth | box / {names[0]}'s box |",
+              "|---|---|---|---|"]
+    for name in names:
+        c = across[name]
+        ref = lambda key: f"{c[key][0]:.3f} ({c[key][1]}/{len(sequences)})" if key in c else "-"
+        lines.append(f"| {name} | {ref('depth_over_box')} | {ref('depth_over_reference')} | {ref('box_over_reference')} |")
     lines += ["", "## Issue 8's rules", ""]
     for name in names:
         lines.append(f"- {name}: " + ("all met" if not rules[name] else "; ".join(rules[name])))
@@ -221,9 +236,26 @@ def main():
     with open(os.path.join(a.out, "compare.json"), "w") as f:
         json.dump({"map": [{"file": n, "data": d, "map50": m["map50"], "map": m["map"]}
                            for (n, d), m in maps.items()],
-                   "slam": rows, "rules": rules}, f, indent=1)
+                   "slam": rows, "across_sequences": across, "rules": rules}, f, indent=1)
     print("\n".join(lines))
     plot(a.out, names, sequences, ate, short)
+
+
+def across_sequences(names, sequences, ate):
+    """Per file: (geometric mean, count below 1) of box-depth / box, and of each mode against the
+    first file's, over the sequences' medians (as `bench slam`'s across_sequences.csv)."""
+    def summary(ratios):
+        return (math.exp(sum(math.log(r) for r in ratios) / len(ratios)), sum(r < 1.0 for r in ratios))
+
+    med = lambda name, s, mode: statistics.median(ate[(name, s, mode)])
+    out = {}
+    for name in names:
+        out[name] = {"depth_over_box": summary([med(name, s, "box-depth") / med(name, s, "box") for s in sequences])}
+        if name != names[0]:
+            out[name]["depth_over_reference"] = summary(
+                [med(name, s, "box-depth") / med(names[0], s, "box-depth") for s in sequences])
+            out[name]["box_over_reference"] = summary([med(name, s, "box") / med(names[0], s, "box") for s in sequences])
+    return out
 
 
 def plot(out, names, sequences, ate, short):
