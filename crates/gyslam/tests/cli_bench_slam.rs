@@ -98,13 +98,24 @@ fn a_suite_gives_tables_7_8_9_12_csvs_and_plots() {
     ] {
         assert!(report.join(f).is_file(), "{f}");
     }
-    // Simulator sequences: every run counts its inliers on moving objects (the last two
-    // columns of runs.csv).
+    // Simulator sequences: every run counts its inliers on moving objects, and those on
+    // their rims.
+    let header: Vec<&str> = runs.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|&h| h == name)
+            .unwrap_or_else(|| panic!("{name}: {runs}"))
+    };
+    let (inliers, on_moving, rim) = (
+        column("inliers"),
+        column("inliers_on_moving"),
+        column("inliers_at_moving_rim"),
+    );
     for l in runs.lines().skip(1) {
-        let fields: Vec<&str> = l.split(',').collect();
-        let (inliers, on_moving) = (fields[fields.len() - 2], fields[fields.len() - 1]);
-        let (inliers, on_moving): (u64, u64) = (inliers.parse().unwrap(), on_moving.parse().unwrap());
-        assert!(inliers > 0 && on_moving <= inliers, "{l}");
+        let fields: Vec<u64> = l.split(',').map(|f| f.parse().unwrap_or(u64::MAX)).collect();
+        let (inliers, on_moving, rim) = (fields[inliers], fields[on_moving], fields[rim]);
+        assert!(inliers > 0 && on_moving + rim <= inliers, "{l}");
     }
     assert!(md.contains("Tracking inliers on moving objects"), "{md}");
     // Across the suite: box against none, from the same medians as Table 7. One run a mode,

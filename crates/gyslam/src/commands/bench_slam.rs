@@ -517,6 +517,7 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
         "ms_total",
         "inliers",
         "inliers_on_moving",
+        "inliers_at_moving_rim",
     ]
     .map(String::from)
     .to_vec();
@@ -544,6 +545,7 @@ fn write_report(args: &BenchSlamArgs, modes: &[Mode], cells: &[Cell]) -> Result<
                     format!("{:.3}", r.ms.total),
                     r.moving.as_ref().map_or(String::new(), |v| v.inliers.to_string()),
                     r.moving.as_ref().map_or(String::new(), |v| v.on_moving.to_string()),
+                    r.moving.as_ref().map_or(String::new(), |v| v.at_moving_rim.to_string()),
                 ]
             })
         })

@@ -24,7 +24,16 @@ pub struct MovingInlierStats {
     pub on_moving: usize,
     /// `on_moving / inliers`.
     pub share: f64,
+    /// Of the others, the ones within [`RIM`] pixels of a moving instance: corners that a moving
+    /// silhouette forms against the background behind it. The keypoint's pixel is static, but
+    /// where the corner lies is decided by the object's outline, so it moves with the object
+    /// (a detector's box drawn tight on the object lets these through).
+    pub at_moving_rim: usize,
 }
+
+/// How far from a moving instance's pixel an inlier counts as on its rim: FAST's circle has a
+/// radius of 3 pixels, so a corner that the outline makes lies within 3 pixels of it.
+pub const RIM: i64 = 3;
 
 /// The simulator's per-sequence instance list: its presence is what marks a sequence as one
 /// `gyslam sim` made.
@@ -87,6 +96,7 @@ pub fn count(
         inliers: 0,
         on_moving: 0,
         share: 0.0,
+        at_moving_rim: 0,
     };
     for (index, pixels) in inliers {
         let Some(name) = sequence.frames.get(*index).and_then(|f| f.rgb.file_name()) else {
@@ -98,13 +108,18 @@ pub fn count(
         };
         stats.frames += 1;
         stats.inliers += pixels.len();
-        stats.on_moving += pixels
-            .iter()
-            .filter(|&&(x, y)| {
-                let (xi, yi) = (x.round().max(0.0) as u32, y.round().max(0.0) as u32);
-                xi < mask.width() && yi < mask.height() && moving.contains(&mask.get_pixel(xi, yi)[0])
-            })
-            .count();
+        let (w, h) = (mask.width() as i64, mask.height() as i64);
+        let moving_at = |x: i64, y: i64| {
+            (0..w).contains(&x) && (0..h).contains(&y) && moving.contains(&mask.get_pixel(x as u32, y as u32)[0])
+        };
+        for &(x, y) in pixels {
+            let (xi, yi) = (x.round() as i64, y.round() as i64);
+            if moving_at(xi, yi) {
+                stats.on_moving += 1;
+            } else if (-RIM..=RIM).any(|dy| (-RIM..=RIM).any(|dx| moving_at(xi + dx, yi + dy))) {
+                stats.at_moving_rim += 1;
+            }
+        }
     }
     if stats.frames == 0 {
         return Ok(None);
@@ -149,6 +164,9 @@ mod tests {
         std::fs::write(root.join("rgb.txt"), rgb).unwrap();
         std::fs::write(root.join("depth.txt"), depth).unwrap();
         let sequence = TumSequence::open(root, Default::default()).unwrap();
+        // (1.0, 1.0), background one pixel from the person, and (0.2, 0.1), the still package
+        // two pixels from it, are on its rim; (9, 9) is outside the image, 6 pixels from the
+        // person's nearest pixel (3, 1): neither.
         let inliers = vec![
             (0, vec![(0.2, 0.1), (1.0, 1.0), (2.6, 0.4), (3.0, 1.2), (9.0, 9.0)]),
             // No mask for the second frame: left out.
@@ -156,6 +174,7 @@ mod tests {
         ];
         let stats = count(&sequence, &inliers).unwrap().unwrap();
         assert_eq!((stats.frames, stats.inliers, stats.on_moving), (1, 5, 2));
+        assert_eq!(stats.at_moving_rim, 2);
         assert!((stats.share - 0.4).abs() < 1e-12);
     }
 }
