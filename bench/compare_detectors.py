@@ -266,8 +266,12 @@ def plot(out, names, sequences, ate, short):
     except ImportError:
         print("matplotlib is missing: no compare.png (pip install matplotlib)", file=sys.stderr)
         return
-    fig, axes = plt.subplots(1, len(sequences), figsize=(3.2 * len(sequences), 3.6), squeeze=False)
-    for ax, s in zip(axes[0], sequences):
+    cols = min(5, len(sequences))
+    rows = math.ceil(len(sequences) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 3.2 * rows), squeeze=False)
+    for ax in axes.flat[len(sequences):]:
+        ax.set_visible(False)
+    for ax, s in zip(axes.flat, sequences):
         for k, mode in enumerate(["box", "box-depth"]):
             for i, name in enumerate(names):
                 values = ate[(name, s, mode)]
@@ -276,7 +280,8 @@ def plot(out, names, sequences, ate, short):
                 ax.hlines(statistics.median(values), x - 0.35, x + 0.35, color=f"C{i}")
         ax.set_xticks([(len(names) - 1) / 2, len(names) + 1 + (len(names) - 1) / 2], ["box", "box-depth"])
         ax.set_title(short(s), fontsize=10)
-        ax.set_ylabel("ATE RMSE (mm)")
+        if ax in axes[:, 0]:
+            ax.set_ylabel("ATE RMSE (mm)")
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
