@@ -175,6 +175,19 @@ fn letterbox_into(sample: &Sample, s: usize) -> (RgbImage, Vec<Object>) {
     (canvas, objects)
 }
 
+/// Python's `random.uniform(lo, hi)` as `random_perspective` draws its scale and translation:
+/// `hi == lo` (a hyp file's `scale: 0` or `translate: 0`, augmentation off) gives `lo`, where
+/// `gen_range` would panic on the empty range. The generator still advances, so switching one
+/// augmentation off leaves the others' draws where they were.
+fn uniform(rng: &mut ChaCha8Rng, lo: f32, hi: f32) -> f32 {
+    if hi > lo {
+        rng.gen_range(lo..hi)
+    } else {
+        let _ = rng.gen::<f32>();
+        lo
+    }
+}
+
 /// `random_perspective` with degrees, shear and perspective 0: `M = T . R(scale) . C`, the
 /// output `s x s`, bilinear with grey borders; boxes through the corners, clipped, then
 /// `box_candidates(wh_thr 2, ar_thr 100, area_thr 0.1)`.
@@ -189,9 +202,9 @@ fn random_affine(
     let out = (img.height() as f32 - 2.0 * border).round() as usize;
     debug_assert_eq!(out, s);
     let (cx, cy) = (-(img.width() as f32) / 2.0, -(img.height() as f32) / 2.0);
-    let scale = rng.gen_range(1.0 - hyp.scale..1.0 + hyp.scale);
-    let tx = rng.gen_range(0.5 - hyp.translate..0.5 + hyp.translate) * out as f32;
-    let ty = rng.gen_range(0.5 - hyp.translate..0.5 + hyp.translate) * out as f32;
+    let scale = uniform(rng, 1.0 - hyp.scale, 1.0 + hyp.scale);
+    let tx = uniform(rng, 0.5 - hyp.translate, 0.5 + hyp.translate) * out as f32;
+    let ty = uniform(rng, 0.5 - hyp.translate, 0.5 + hyp.translate) * out as f32;
     // Forward map: x' = scale * (x + cx) + tx.
     let fwd = |x: f32, y: f32| (scale * (x + cx) + tx, scale * (y + cy) + ty);
     let mut dst = RgbImage::from_pixel(out as u32, out as u32, image::Rgb(GREY));
@@ -378,5 +391,44 @@ mod tests {
             }
         }
         assert!(total >= 20, "only {total} boxes survived");
+    }
+
+    #[test]
+    fn augmentation_switched_off_in_the_hyp_file_leaves_the_image_as_letterboxed() {
+        // scale 0 and translate 0 are valid hyp values (no affine jitter): they once panicked
+        // on an empty sampling range. With everything off, a sample is its letterbox.
+        let mut s = sample(320, 240, [0, 0, 0], Vec::new());
+        for y in 60..120 {
+            for x in 100..180 {
+                s.image.put_pixel(x, y, image::Rgb([255, 255, 255]));
+            }
+        }
+        s.objects.push(Object {
+            class: 1,
+            bbox: [100.0, 60.0, 180.0, 120.0],
+        });
+        let off = Hyp {
+            hsv_h: 0.0,
+            hsv_s: 0.0,
+            hsv_v: 0.0,
+            translate: 0.0,
+            scale: 0.0,
+            fliplr: 0.0,
+            mosaic: 0.0,
+        };
+        let samples = [s];
+        let a = train_sample(&samples, 0, 320, &off, &mut sample_rng(5, 0, 0));
+        let (image, objects) = letterbox_into(&samples[0], 320);
+        assert_eq!(a.objects.len(), 1);
+        for (got, want) in a.objects[0].bbox.iter().zip(objects[0].bbox) {
+            assert!(
+                (got - want).abs() < 1e-3,
+                "{:?} vs {:?}",
+                a.objects[0].bbox,
+                objects[0].bbox
+            );
+        }
+        assert_eq!(a.image, image);
+        assert_eq!(uniform(&mut sample_rng(1, 0, 0), 0.7, 0.7), 0.7);
     }
 }
