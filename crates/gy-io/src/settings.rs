@@ -301,6 +301,29 @@ impl Reader<'_> {
         })
     }
 
+    fn at_least_one(&self, key: &str, value: u32) -> Result<u32> {
+        if value >= 1 {
+            Ok(value)
+        } else {
+            let line = self.doc.get(key).map_or(0, |e| e.line);
+            Err(IoError::parse(self.path, line, format!("`{key}` must be at least 1")))
+        }
+    }
+
+    /// A principal-point coordinate, which must lie in the image: `0 <= value <= size`.
+    fn inside(&self, key: &str, value: f64, size: u32) -> Result<f64> {
+        if (0.0..=size as f64).contains(&value) {
+            Ok(value)
+        } else {
+            let line = self.doc.get(key).map_or(0, |e| e.line);
+            Err(IoError::parse(
+                self.path,
+                line,
+                format!("`{key}` {value} lies outside the image (0 to {size} pixels)"),
+            ))
+        }
+    }
+
     fn positive(&self, key: &str, value: f64) -> Result<f64> {
         if value > 0.0 {
             Ok(value)
@@ -355,13 +378,19 @@ impl Settings {
             p2: r.f64(&key("p2"))?.unwrap_or(0.0),
             k3: r.f64(&key("k3"))?.unwrap_or(0.0),
         };
+        let width = r.at_least_one("Camera.width", r.required_u32("Camera.width")?)?;
+        let height = r.at_least_one("Camera.height", r.required_u32("Camera.height")?)?;
+        // A principal point outside the image is no calibration (a unit or key mix-up): with
+        // it every map point projects off the image and tracking is lost without a word.
+        let cx = r.inside(&key("cx"), r.required_f64(&key("cx"))?, width)?;
+        let cy = r.inside(&key("cy"), r.required_f64(&key("cy"))?, height)?;
         let camera = PinholeCamera {
             fx,
             fy,
-            cx: r.required_f64(&key("cx"))?,
-            cy: r.required_f64(&key("cy"))?,
-            width: r.required_u32("Camera.width")?,
-            height: r.required_u32("Camera.height")?,
+            cx,
+            cy,
+            width,
+            height,
             distortion,
         };
         let (bf, th_depth, depth_map_factor) = if v1 {
@@ -380,6 +409,7 @@ impl Settings {
         };
         let depth_key = if v1 { "RGBD.DepthMapFactor" } else { "DepthMapFactor" };
         let depth_map_factor = r.positive(depth_key, depth_map_factor)?;
+        let th_depth = r.positive(if v1 { "Stereo.ThDepth" } else { "ThDepth" }, th_depth)?;
         let defaults = OrbExtractorSettings::default();
         let orb = OrbExtractorSettings {
             n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
@@ -394,6 +424,14 @@ impl Settings {
                 path,
                 line,
                 "`ORBextractor.scaleFactor` must be greater than 1",
+            ));
+        }
+        if orb.n_features == 0 {
+            let line = r.doc.get("ORBextractor.nFeatures").map_or(0, |e| e.line);
+            return Err(IoError::parse(
+                path,
+                line,
+                "`ORBextractor.nFeatures` must be at least 1",
             ));
         }
         if orb.n_levels == 0 {
@@ -661,6 +699,54 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("`ORBextractor.nLevels` must be a non-negative integer"));
+    }
+
+    #[test]
+    fn values_that_would_lose_tracking_silently_are_errors_naming_their_line() {
+        // Each of these once parsed and then tracked nothing (nFeatures 0, the principal point
+        // off the image) or bounded every projection by a zero-pixel image (width 0).
+        for (from, to, needle) in [
+            (
+                "Camera.width: 640",
+                "Camera.width: 0",
+                ":17: `Camera.width` must be at least 1",
+            ),
+            (
+                "Camera.height: 480",
+                "Camera.height: 0",
+                ":18: `Camera.height` must be at least 1",
+            ),
+            (
+                "Camera1.cx: 320.1",
+                "Camera1.cx: 1e30",
+                ":9: `Camera1.cx` 1000000000000000000000000000000 lies outside the image (0 to 640 pixels)",
+            ),
+            (
+                "Camera1.cy: 247.6",
+                "Camera1.cy: -3",
+                ":10: `Camera1.cy` -3 lies outside the image (0 to 480 pixels)",
+            ),
+            (
+                "Stereo.ThDepth: 40.0",
+                "Stereo.ThDepth: -1.0",
+                ":23: `Stereo.ThDepth` must be positive, found -1",
+            ),
+            (
+                "ORBextractor.nFeatures: 1000",
+                "ORBextractor.nFeatures: 0",
+                ":28: `ORBextractor.nFeatures` must be at least 1",
+            ),
+        ] {
+            let text = ORBSLAM3_TUM3.replace(from, to);
+            assert_ne!(text, ORBSLAM3_TUM3, "{from}");
+            let e = parse(&text).unwrap_err().to_string();
+            assert!(e.contains(needle), "{to}: {e}");
+        }
+        let v2 = ORBSLAM2_TUM1.replace("ThDepth: 40.0", "ThDepth: 0");
+        assert!(parse(&v2)
+            .unwrap_err()
+            .to_string()
+            .contains("`ThDepth` must be positive"));
     }
 
     #[test]

@@ -291,6 +291,26 @@ fn a_wrong_depth_factor_is_warned_about_and_the_run_goes_on() {
     assert_eq!(s["frames"], 20);
 }
 
+#[test]
+fn settings_for_another_image_size_are_bad_input() {
+    // The settings' size bounds every projection: a 640x480 camera's settings on 320x240
+    // images would track against the wrong bounds, so the run refuses to start.
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, out) = (tmp.path().join("seq"), tmp.path().join("out"));
+    simulate(&seq, "xyz", 3);
+    let settings = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+    let wrong = settings.replace("Camera.width: 640", "Camera.width: 752");
+    assert_ne!(settings, wrong, "the settings name the image width");
+    std::fs::write(seq.join("settings.yaml"), wrong).unwrap();
+    let r = run_in(&seq, &out, &[]);
+    assert_eq!(r.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        stderr.contains("the images are 640x480 pixels") && stderr.contains("752x480"),
+        "{stderr}"
+    );
+}
+
 /// A settings file's text with the simulator's `Detector.TimeoutMs: 250.0` replaced by `ms`.
 fn with_detector_timeout(text: &str, ms: &str) -> String {
     assert!(text.contains("Detector.TimeoutMs: 250.0"), "{text}");

@@ -73,6 +73,28 @@ pub fn settings_for(sequence: &Path, given: Option<&str>) -> Result<Settings> {
     .into())
 }
 
+/// The settings' `Camera.width` x `Camera.height` bound every projection (a map point is seen
+/// only inside them): images of another size would be tracked against the wrong bounds without
+/// a word, so the first image must have that size. An unreadable first image is left to the
+/// pipeline, which skips it with a warning.
+fn check_image_size(sequence: &TumSequence, settings: &Settings) -> Result<()> {
+    let first = &sequence.frames[0].rgb;
+    let Ok((w, h)) = image::image_dimensions(first) else {
+        return Ok(());
+    };
+    let c = &settings.camera;
+    if (w, h) != (c.width, c.height) {
+        return Err(BadInput(format!(
+            "{}: the images are {w}x{h} pixels, the settings' Camera.width x Camera.height {}x{}: pass the settings of this camera (--settings)",
+            first.display(),
+            c.width,
+            c.height
+        ))
+        .into());
+    }
+    Ok(())
+}
+
 /// A frame ready for tracking: features, depth in metres, depth image size, and the colour
 /// image (RGB8, row-major) when the dense mapper may need it.
 type Decoded = (Features, Vec<f32>, (usize, usize), Option<Vec<u8>>);
@@ -320,6 +342,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     if count == 0 {
         return Err(BadInput(format!("{}: no frames", args.sequence.display())).into());
     }
+    check_image_size(&sequence, &settings)?;
     let extractor = OrbExtractor::new(OrbParams::from(&settings.orb)).map_err(|e| BadInput(e.to_string()))?;
     let rig = Rig::new(
         settings.camera,
