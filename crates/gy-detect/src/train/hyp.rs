@@ -67,10 +67,14 @@ pub fn parse_hyp(path: &Path, text: &str) -> Result<HypFile, String> {
         match key {
             "lr0" => o.lr0 = value,
             "lrf" => o.lrf = value,
-            "momentum" => o.momentum = value,
+            // Momentum 1 or more never forgets a gradient: SGD diverges.
+            "momentum" if value < 1.0 => o.momentum = value,
             "weight_decay" => o.weight_decay = value,
             "warmup_epochs" => o.warmup_epochs = value,
-            "warmup_momentum" => o.warmup_momentum = value,
+            "warmup_momentum" if value < 1.0 => o.warmup_momentum = value,
+            "momentum" | "warmup_momentum" => {
+                return Err(bad(format!("`{key}` must be below 1, found {value}")));
+            }
             "warmup_bias_lr" => o.warmup_bias_lr = value,
             "box" => l.box_gain = value,
             "cls" => l.cls_gain = value,
@@ -129,6 +133,8 @@ mod tests {
             ("lr0: x\n", "must be a number"),
             ("warp: 1\n", "unknown hyperparameter `warp`"),
             ("scale: 1.5\n", "out of range"),
+            ("momentum: 1.5\n", "`momentum` must be below 1"),
+            ("warmup_momentum: 1\n", "`warmup_momentum` must be below 1"),
         ] {
             let e = parse_hyp(p, text).unwrap_err();
             assert!(e.contains(needle) && e.starts_with("hyp.yaml"), "{text}: {e}");
