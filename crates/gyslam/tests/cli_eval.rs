@@ -270,6 +270,30 @@ fn t_offset_shifts_the_estimate() {
     let out = json_of(&gyslam(&["eval", "ape", &gt, &shifted, "--t-offset", "-10", "--json"]));
     assert_eq!(out["pairs"], 4);
     assert_eq!(out["rmse"], 0.0);
+    // evo's spelling of the flags gives the same result, so evo command lines carry over.
+    let evo = json_of(&gyslam(&[
+        "eval",
+        "ape",
+        &gt,
+        &shifted,
+        "--t_offset",
+        "-10",
+        "--t_max_diff",
+        "0.01",
+        "--pose_relation",
+        "trans",
+        "--json",
+    ]));
+    assert_eq!(evo, out);
+    let rpe = |flags: &[&str]| {
+        let mut args = vec!["eval", "rpe", gt.as_str(), shifted.as_str(), "--json"];
+        args.extend_from_slice(flags);
+        json_of(&gyslam(&args))
+    };
+    assert_eq!(
+        rpe(&["--t_offset", "-10", "--delta_unit", "f", "--all_pairs"]),
+        rpe(&["--t-offset", "-10", "--delta-unit", "f", "--all-pairs"])
+    );
 }
 
 #[test]

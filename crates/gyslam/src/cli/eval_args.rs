@@ -6,9 +6,11 @@ use std::path::PathBuf;
 
 #[derive(Debug, Subcommand)]
 pub enum EvalCommand {
-    /// Absolute pose error (evo_ape).
+    /// Absolute pose error (evo_ape). evo's own spellings of the flags (`--align_origin`,
+    /// `--t_max_diff`, `--pose_relation`, ...) are accepted too, so evo command lines carry over.
     Ape(ApeArgs),
-    /// Relative pose error (evo_rpe).
+    /// Relative pose error (evo_rpe). evo's own spellings of the flags (`--delta_unit`,
+    /// `--all_pairs`, `--t_max_diff`, ...) are accepted too.
     Rpe(RpeArgs),
     /// Detection mAP@0.5 and mAP@0.5:0.95 as YOLOv5's val.py computes them.
     Map(MapArgs),
@@ -101,20 +103,26 @@ pub struct CommonEvalArgs {
     #[arg(short = 'a', long)]
     pub align: bool,
     /// Correct the scale (with -a: Sim(3) alignment; alone: scale only).
-    #[arg(short = 's', long)]
+    #[arg(short = 's', long, alias = "correct_scale")]
     pub correct_scale: bool,
     /// Move the estimate's first pose onto the reference's first pose (evo's --align_origin;
     /// for pure rotations, where -a is degenerate).
-    #[arg(long, conflicts_with_all = ["align", "correct_scale"])]
+    #[arg(long, alias = "align_origin", conflicts_with_all = ["align", "correct_scale"])]
     pub align_origin: bool,
     /// Pose relation the error is computed on.
-    #[arg(short = 'r', long, value_enum, default_value = "trans")]
+    #[arg(short = 'r', long, alias = "pose_relation", value_enum, default_value = "trans")]
     pub relation: RelationArg,
     /// Maximum timestamp difference for associating poses (s).
-    #[arg(long, value_name = "S", default_value_t = gy_eval::sync::DEFAULT_T_MAX_DIFF, allow_negative_numbers = true)]
+    #[arg(long, alias = "t_max_diff", value_name = "S", default_value_t = gy_eval::sync::DEFAULT_T_MAX_DIFF, allow_negative_numbers = true)]
     pub t_max_diff: f64,
     /// Offset added to the estimate's timestamps for association (s).
-    #[arg(long, value_name = "S", default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(
+        long,
+        alias = "t_offset",
+        value_name = "S",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     pub t_offset: f64,
     /// Print one JSON object (rmse, mean, median, std, min, max, sse, pairs, ...) instead of a table.
     #[arg(long)]
@@ -123,7 +131,7 @@ pub struct CommonEvalArgs {
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
     /// Which axes the trajectory plot shows.
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, alias = "plot_mode", value_enum, default_value = "auto")]
     pub plot_mode: PlotModeArg,
     /// Write the whole estimate, transformed by the alignment, as a TUM file.
     #[arg(long, value_name = "FILE")]
@@ -144,12 +152,12 @@ pub struct RpeArgs {
     #[arg(short = 'd', long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub delta: f64,
     /// Unit of --delta: f (frames) or m (metres of travelled path).
-    #[arg(short = 'u', long, value_enum, default_value = "f")]
+    #[arg(short = 'u', long, alias = "delta_unit", value_enum, default_value = "f")]
     pub delta_unit: DeltaUnitArg,
     /// Use all pairs at distance delta, not only consecutive ones.
-    #[arg(long)]
+    #[arg(long, alias = "all_pairs")]
     pub all_pairs: bool,
     /// Choose the pairs on the reference's poses (evo's default: the estimate's).
-    #[arg(long)]
+    #[arg(long, alias = "pairs_from_reference")]
     pub pairs_from_reference: bool,
 }
