@@ -301,40 +301,35 @@ impl Reader<'_> {
         })
     }
 
+    /// A parse error at `key`'s line.
+    fn bad_value(&self, key: &str, message: String) -> IoError {
+        let line = self.doc.get(key).map_or(0, |e| e.line);
+        IoError::parse(self.path, line, message)
+    }
+
     fn at_least_one(&self, key: &str, value: u32) -> Result<u32> {
         if value >= 1 {
-            Ok(value)
-        } else {
-            let line = self.doc.get(key).map_or(0, |e| e.line);
-            Err(IoError::parse(self.path, line, format!("`{key}` must be at least 1")))
+            return Ok(value);
         }
+        Err(self.bad_value(key, format!("`{key}` must be at least 1")))
     }
 
     /// A principal-point coordinate, which must lie in the image: `0 <= value <= size`.
     fn inside(&self, key: &str, value: f64, size: u32) -> Result<f64> {
         if (0.0..=size as f64).contains(&value) {
-            Ok(value)
-        } else {
-            let line = self.doc.get(key).map_or(0, |e| e.line);
-            Err(IoError::parse(
-                self.path,
-                line,
-                format!("`{key}` {value} lies outside the image (0 to {size} pixels)"),
-            ))
+            return Ok(value);
         }
+        Err(self.bad_value(
+            key,
+            format!("`{key}` {value} lies outside the image (0 to {size} pixels)"),
+        ))
     }
 
     fn positive(&self, key: &str, value: f64) -> Result<f64> {
         if value > 0.0 {
-            Ok(value)
-        } else {
-            let line = self.doc.get(key).map_or(0, |e| e.line);
-            Err(IoError::parse(
-                self.path,
-                line,
-                format!("`{key}` must be positive, found {value}"),
-            ))
+            return Ok(value);
         }
+        Err(self.bad_value(key, format!("`{key}` must be positive, found {value}")))
     }
 }
 
