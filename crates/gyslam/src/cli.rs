@@ -70,9 +70,12 @@ pub struct SorArgs {
     pub input: PathBuf,
     /// Output cloud (.pcd or .ply).
     pub output: PathBuf,
+    /// Neighbours a point's mean distance is taken over (PCL's setMeanK).
     #[arg(long, default_value_t = 50)]
     pub mean_k: usize,
-    #[arg(long, default_value_t = 1.0)]
+    /// Threshold in standard deviations above the mean (PCL's setStddevMulThresh; negative
+    /// values are allowed, as in PCL, and keep fewer points than the mean).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub std_mul: f64,
     /// Print {"points_in","points_out","ms"} (ms: the filter alone, without file I/O).
     #[arg(long)]

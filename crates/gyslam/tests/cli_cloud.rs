@@ -80,6 +80,18 @@ fn sor_keeps_the_points_pcl_keeps() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let kept = read_pcd(&ours).unwrap();
     assert!(kept.len() < 60600 && kept.len() > 50000, "{}", kept.len());
+    // A negative multiplier is PCL's too: a threshold below the mean keeps fewer points.
+    let strict = dir.path().join("strict.pcd");
+    let out = gyslam(&[
+        "cloud",
+        "sor",
+        input.to_str().unwrap(),
+        strict.to_str().unwrap(),
+        "--std-mul",
+        "-0.5",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(read_pcd(&strict).unwrap().len() < kept.len());
     if !pcl_tool("pcl_outlier_removal") {
         return;
     }
