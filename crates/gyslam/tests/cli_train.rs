@@ -106,6 +106,14 @@ fn a_run_writes_results_checkpoints_and_validates() {
         "{}",
         String::from_utf8_lossy(&r.stderr)
     );
+    // Keeping the anchors still says how well they fit: a box no anchor fits is never learnt.
+    let r = train(&data, &fine, &["--epochs", "1", "--noautoanchor"]);
+    ok(&r);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("anchors kept (--noautoanchor)") && err.contains("Best Possible Recall"),
+        "{err}"
+    );
     let foreign = tmp.path().join("foreign.safetensors");
     gy_detect::nn::Weights::save(&foreign, &[("x.weight", vec![2], &[1.0, 2.0])]).unwrap();
     let r = train(&data, &fine, &["--epochs", "1", "--weights", foreign.to_str().unwrap()]);

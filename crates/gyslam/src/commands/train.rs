@@ -5,7 +5,7 @@
 use crate::cli::{TrainArgs, TrainDevice};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
-use gy_detect::train::autoanchor::check_anchors;
+use gy_detect::train::autoanchor::{check_anchors, label_sizes};
 use gy_detect::train::data::{load_split, DataConfig, Sample};
 use gy_detect::train::hyp::{parse_hyp, HypFile};
 use gy_detect::train::optim::EmaHyp;
@@ -182,6 +182,8 @@ fn train(args: TrainArgs) -> Result<()> {
             hyp.loss.anchor_t,
             args.seed,
         );
+    } else if !args.resume {
+        report_anchor_fit(&trainer, &train_split.samples, args.imgsz, hyp.loss.anchor_t);
     }
     let bar = ProgressBar::new(1).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]")
@@ -203,6 +205,31 @@ fn train(args: TrainArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// With `--noautoanchor`, what the kept anchors miss: a training box no anchor fits within
+/// anchor_t never gets a target, so the network cannot learn it (on the simulator's 64-world
+/// datasets at 320 px, 2.4% of the boxes: docs/BENCHMARKS.md).
+fn report_anchor_fit(trainer: &Trainer, samples: &[Sample], imgsz: usize, anchor_t: f64) {
+    let flat: Vec<[f64; 2]> = trainer
+        .model
+        .arch
+        .anchors
+        .iter()
+        .flat_map(|l| l.chunks(2).map(|p| [p[0], p[1]]))
+        .collect();
+    let f = gy_detect::train::autoanchor::fit(&label_sizes(samples, imgsz), &flat, anchor_t);
+    let advice = if f.bpr > gy_detect::train::autoanchor::BPR_THRESHOLD {
+        "a good fit"
+    } else {
+        "below AutoAnchor's threshold: without --noautoanchor new ones would be evolved"
+    };
+    eprintln!(
+        "anchors kept (--noautoanchor): {:.2} anchors/target, {:.3} Best Possible Recall ({:.1}% of the training boxes fit no anchor), {advice}",
+        f.aat,
+        f.bpr,
+        100.0 * (1.0 - f.bpr)
+    );
 }
 
 /// yolov5's AutoAnchor before the first epoch, reported as check_anchors does.
