@@ -114,6 +114,27 @@ fn a_run_writes_results_checkpoints_and_validates() {
         err.contains("anchors kept (--noautoanchor)") && err.contains("Best Possible Recall"),
         "{err}"
     );
+    // The initial weights' anchors come with them (yolov5 without --cfg): the head was trained
+    // for those. Weights whose anchors are 1.5 times the run's keep theirs through a fine-tune.
+    let mut w = gy_detect::nn::Weights::load(&out.join("last.safetensors")).unwrap();
+    let name = w.tensors.keys().find(|k| k.ends_with(".anchors")).unwrap().clone();
+    let scaled: Vec<f32> = w.tensors[&name].1.iter().map(|v| v * 1.5).collect();
+    w.tensors.get_mut(&name).unwrap().1 = scaled.clone();
+    let wide = tmp.path().join("wide.safetensors");
+    w.save_all(&wide).unwrap();
+    let kept = tmp.path().join("kept");
+    let r = train(
+        &data,
+        &kept,
+        &["--epochs", "1", "--noautoanchor", "--weights", wide.to_str().unwrap()],
+    );
+    ok(&r);
+    assert!(String::from_utf8_lossy(&r.stderr).contains("anchors from"));
+    let after = gy_detect::nn::Weights::load(&kept.join("last.safetensors")).unwrap();
+    // (Equal up to the f32 rounding of the grid-unit <-> pixel round trip.)
+    for (a, b) in after.tensors[&name].1.iter().zip(&scaled) {
+        assert!((a - b).abs() <= 1e-5 * b.abs(), "{a} vs {b}");
+    }
     let foreign = tmp.path().join("foreign.safetensors");
     gy_detect::nn::Weights::save(&foreign, &[("x.weight", vec![2], &[1.0, 2.0])]).unwrap();
     let r = train(&data, &fine, &["--epochs", "1", "--weights", foreign.to_str().unwrap()]);

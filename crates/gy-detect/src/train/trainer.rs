@@ -147,8 +147,19 @@ impl Trainer {
     /// whose names and shapes fit are copied (Detect's differ when the class count does),
     /// except the anchors, which stay the model's (train.py excludes them when a model
     /// configuration is given, as here). Returns (copied, total); none copied is an error.
-    pub fn load_initial(&mut self, w: &Weights) -> Result<(usize, usize), TrainError> {
-        let (copied, total) = self.model.params.load_matching(w, |name| !name.ends_with(".anchors"));
+    ///
+    /// `keep_anchors`: take the Detect anchor buffer too, as yolov5's train.py does when the
+    /// model comes from the checkpoint (no `--cfg`): the head's weights were trained for those
+    /// anchors, evolved by AutoAnchor or not. Without it (a model YAML, yolov5's `--cfg`), the
+    /// YAML's anchors stay and AutoAnchor checks them.
+    pub fn load_initial(&mut self, w: &Weights, keep_anchors: bool) -> Result<(usize, usize), TrainError> {
+        let (copied, total) = self
+            .model
+            .params
+            .load_matching(w, |name| keep_anchors || !name.ends_with(".anchors"));
+        if keep_anchors {
+            self.model.anchors_from_buffer();
+        }
         if copied == 0 {
             return Err(TrainError::Weights(WeightsError::Mismatch(
                 "no tensor fits this model (names and shapes as yolov5's state dict)".into(),

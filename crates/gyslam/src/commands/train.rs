@@ -169,10 +169,23 @@ fn train(args: TrainArgs) -> Result<()> {
         eprintln!("resuming at epoch {}", trainer.next_epoch() + 1);
     } else if let Some(w) = &args.weights {
         let weights = gy_detect::nn::Weights::load(w).map_err(|e| BadInput(e.to_string()))?;
+        // A shipped model name is the weights' own architecture (yolov5 without --cfg): their
+        // anchors come with them. A model YAML is yolov5's --cfg: its anchors stay.
+        let keep_anchors = gy_detect::config::SHIPPED_MODELS
+            .iter()
+            .any(|(name, _)| *name == args.model);
+        let before = trainer.model.arch.anchors.clone();
         let (copied, total) = trainer
-            .load_initial(&weights)
+            .load_initial(&weights, keep_anchors)
             .map_err(|e| BadInput(format!("{}: {e}", w.display())))?;
         eprintln!("transferred {copied}/{total} tensors from {}", w.display());
+        if trainer.model.arch.anchors != before {
+            eprintln!(
+                "anchors from {}: {:?} (the model's own: {before:?})",
+                w.display(),
+                trainer.model.arch.anchors
+            );
+        }
     }
     if !args.resume && !args.noautoanchor {
         autoanchor(
