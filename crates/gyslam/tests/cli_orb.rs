@@ -134,6 +134,16 @@ fn bad_images_exit_2() {
         &gyslam(["orb".as_ref(), "extract".as_ref(), small.as_os_str()]),
         "too small",
     );
+    assert_bad_input(
+        &gyslam([
+            "orb".as_ref(),
+            "extract".as_ref(),
+            small.as_os_str(),
+            "--features".as_ref(),
+            "0".as_ref(),
+        ]),
+        "--features must be at least 1",
+    );
     let deep = d.join("depth16.png");
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(640, 480)
         .save(&deep)

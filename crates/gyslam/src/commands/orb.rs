@@ -20,6 +20,10 @@ pub fn extractor(args: &OrbSettingsArgs) -> Result<OrbExtractor> {
         None => OrbParams::default(),
     };
     if let Some(n) = args.features {
+        // As the settings' ORBextractor.nFeatures: an extractor asked for nothing is a mistake.
+        if n == 0 {
+            return Err(BadInput("--features must be at least 1".into()).into());
+        }
         params.n_features = n as usize;
     }
     if let Some(f) = args.pool {
