@@ -69,8 +69,9 @@ def parse_set(spec):
 def set_yaml(tmp, index, data, split, sl):
     """A data.yaml whose val split is the set's images (linked into tmp for a slice)."""
     keys, images = split_dir(data, split)
+    names = sorted(n for n in os.listdir(images) if n.lower().endswith(IMAGE_EXTENSIONS))
     if sl is not None:
-        names = sorted(n for n in os.listdir(images) if n.lower().endswith(IMAGE_EXTENSIONS))[sl]
+        names = names[sl]
         if not names:
             sys.exit(f"{data}:{split}: the slice selects no image")
         labels = os.path.join(os.path.dirname(os.path.dirname(images)), "labels", os.path.basename(images))
@@ -87,7 +88,7 @@ def set_yaml(tmp, index, data, split, sl):
     with open(path, "w") as f:
         f.write(f"path: {os.path.dirname(os.path.dirname(images))}\n")
         f.write(f"train: {images}\nval: {images}\nnc: {keys['nc']}\nnames: {keys['names']}\n")
-    return path, len([n for n in os.listdir(images) if n.lower().endswith(IMAGE_EXTENSIONS)])
+    return path, len(names)
 
 
 def val(gyslam, data_yaml, weights):
@@ -109,10 +110,9 @@ def plot(results, files, sets, path):
         for j, (name, *_rest) in enumerate(sets):
             xs = [i + (j - (len(sets) - 1) / 2) * width for i in range(len(files))]
             ys = [results[f][name][key] for f, _ in files]
-            bars = ax.bar(xs, ys, width, label=name)
+            ax.bar(xs, ys, width, label=name)
             for x, y in zip(xs, ys):
                 ax.text(x, y + 0.005, f"{y:.3f}", ha="center", va="bottom", fontsize=7)
-            del bars
         ax.set_xticks(range(len(files)))
         ax.set_xticklabels([f for f, _ in files])
         ax.set_title(title)

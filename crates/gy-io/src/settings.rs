@@ -414,25 +414,11 @@ impl Settings {
             min_th_fast: r.u32("ORBextractor.minThFAST")?.unwrap_or(defaults.min_th_fast),
         };
         if orb.scale_factor <= 1.0 {
-            let line = r.doc.get("ORBextractor.scaleFactor").map_or(0, |e| e.line);
-            return Err(IoError::parse(
-                path,
-                line,
-                "`ORBextractor.scaleFactor` must be greater than 1",
-            ));
+            let key = "ORBextractor.scaleFactor";
+            return Err(r.bad_value(key, format!("`{key}` must be greater than 1")));
         }
-        if orb.n_features == 0 {
-            let line = r.doc.get("ORBextractor.nFeatures").map_or(0, |e| e.line);
-            return Err(IoError::parse(
-                path,
-                line,
-                "`ORBextractor.nFeatures` must be at least 1",
-            ));
-        }
-        if orb.n_levels == 0 {
-            let line = r.doc.get("ORBextractor.nLevels").map_or(0, |e| e.line);
-            return Err(IoError::parse(path, line, "`ORBextractor.nLevels` must be at least 1"));
-        }
+        r.at_least_one("ORBextractor.nFeatures", orb.n_features)?;
+        r.at_least_one("ORBextractor.nLevels", orb.n_levels)?;
         let fps = match r.f64("Camera.fps")? {
             Some(f) if f > 0.0 => f,
             _ => 30.0, // ORB-SLAM2's own fallback for a missing or zero fps.

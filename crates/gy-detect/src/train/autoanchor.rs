@@ -225,6 +225,11 @@ fn std_dev(wh: &[[f64; 2]]) -> [f64; 2] {
     out
 }
 
+/// Anchors per level (pixels, `w h w h ...` as a YAML writes them) as one list of (w, h).
+pub fn flat_anchors(anchors: &[Vec<f64>]) -> Vec<[f64; 2]> {
+    anchors.iter().flat_map(|l| l.chunks(2).map(|p| [p[0], p[1]])).collect()
+}
+
 /// check_anchors: the fit of `anchors` (pixels per level) to the training boxes, each image's
 /// boxes scaled by a random 0.9-1.1 as the augmentation does; below [`BPR_THRESHOLD`], new
 /// anchors by [`kmean_anchors`], kept if they recall more.
@@ -239,7 +244,7 @@ pub fn check_anchors(samples: &[Sample], anchors: &[Vec<f64>], imgsz: usize, anc
                 .map(|b| [b[0] * jitter, b[1] * jitter]),
         );
     }
-    let flat: Vec<[f64; 2]> = anchors.iter().flat_map(|l| l.chunks(2).map(|p| [p[0], p[1]])).collect();
+    let flat = flat_anchors(anchors);
     let before = fit(&wh, &flat, anchor_t);
     if before.bpr > BPR_THRESHOLD || flat.is_empty() {
         return AnchorCheck {

@@ -144,9 +144,8 @@ impl Trainer {
     }
 
     /// Start from given weights (a pretrained or earlier model), as train.py does: the tensors
-    /// whose names and shapes fit are copied (Detect's differ when the class count does),
-    /// except the anchors, which stay the model's (train.py excludes them when a model
-    /// configuration is given, as here). Returns (copied, total); none copied is an error.
+    /// whose names and shapes fit are copied (Detect's differ when the class count does).
+    /// Returns (copied, total); none copied is an error.
     ///
     /// `keep_anchors`: take the Detect anchor buffer too, as yolov5's train.py does when the
     /// model comes from the checkpoint (no `--cfg`): the head's weights were trained for those

@@ -5,7 +5,7 @@
 use crate::cli::{TrainArgs, TrainDevice};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
-use gy_detect::train::autoanchor::{check_anchors, label_sizes};
+use gy_detect::train::autoanchor::{check_anchors, fit, flat_anchors, label_sizes, BPR_THRESHOLD};
 use gy_detect::train::data::{load_split, DataConfig, Sample};
 use gy_detect::train::hyp::{parse_hyp, HypFile};
 use gy_detect::train::optim::EmaHyp;
@@ -224,15 +224,9 @@ fn train(args: TrainArgs) -> Result<()> {
 /// anchor_t never gets a target, so the network cannot learn it (on the simulator's 64-world
 /// datasets at 320 px, 2.4% of the boxes: docs/BENCHMARKS.md).
 fn report_anchor_fit(trainer: &Trainer, samples: &[Sample], imgsz: usize, anchor_t: f64) {
-    let flat: Vec<[f64; 2]> = trainer
-        .model
-        .arch
-        .anchors
-        .iter()
-        .flat_map(|l| l.chunks(2).map(|p| [p[0], p[1]]))
-        .collect();
-    let f = gy_detect::train::autoanchor::fit(&label_sizes(samples, imgsz), &flat, anchor_t);
-    let advice = if f.bpr > gy_detect::train::autoanchor::BPR_THRESHOLD {
+    let anchors = flat_anchors(&trainer.model.arch.anchors);
+    let f = fit(&label_sizes(samples, imgsz), &anchors, anchor_t);
+    let advice = if f.bpr > BPR_THRESHOLD {
         "a good fit"
     } else {
         "below AutoAnchor's threshold: without --noautoanchor new ones would be evolved"
