@@ -9,10 +9,16 @@
 //! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16), `Detector.Workers` and `Detector.ImageSize`. Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
-use crate::opencv_yaml::{YamlDoc, YamlValue};
+mod detector;
+mod reader;
+
+pub use detector::{DetectorPrecision, DetectorSettings, MAX_DETECTOR_IMGSZ};
+
+use crate::opencv_yaml::YamlDoc;
 use crate::text::read_text;
 use crate::{IoError, Result};
 use gy_geom::{Distortion, PinholeCamera};
+use reader::Reader;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -47,71 +53,6 @@ impl Default for OrbExtractorSettings {
     }
 }
 
-/// Which detections count as dynamic objects (gyslam's `Detector.*` keys).
-#[derive(Debug, Clone, PartialEq)]
-pub struct DetectorSettings {
-    /// Class ids whose boxes are dynamic (`Detector.DynamicClasses`).
-    pub dynamic_classes: Vec<usize>,
-    /// Boxes below this confidence are ignored (`Detector.ConfThreshold`).
-    pub conf_threshold: f64,
-    /// A frame whose detection takes longer is tracked without boxes (`Detector.TimeoutMs`;
-    /// not applied in `--sequential` runs, which wait, to stay reproducible).
-    pub timeout_ms: f64,
-    /// The arithmetic of the network's convolution products (`Detector.Precision`).
-    pub precision: DetectorPrecision,
-    /// Frames detected at once, each on its own thread (`Detector.Workers`, at least 1): frame
-    /// `i` goes to worker `i mod workers`. Two keep both cores of a 2-core CPU busy where one
-    /// detection takes longer than the rest of a frame's work; each frame waits longer (its
-    /// latency grows), but more frames are done per second.
-    pub workers: usize,
-    /// The network's input size in pixels, the longer side (`Detector.ImageSize`, a multiple of
-    /// 32); `None`: the size the weights were trained at (their metadata). Larger finds smaller
-    /// and more truncated objects and costs time with the square of the size.
-    pub imgsz: Option<usize>,
-}
-
-/// The largest `Detector.ImageSize`: YOLOv5's largest pretrained size (P6 models), well past
-/// real time on a CPU.
-pub const MAX_DETECTOR_IMGSZ: u32 = 1280;
-
-/// `Detector.Precision`: the detector network's arithmetic in the SLAM pipeline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DetectorPrecision {
-    /// bf16 where the CPU has AMX tiles, else fp32 (the default: on the shipped model bf16
-    /// scores the same mAP and takes half the time, docs/BENCHMARKS.md).
-    Auto,
-    /// Exact single precision everywhere.
-    Fp32,
-    /// bf16 on AMX tiles; fp32 with a warning on CPUs without them.
-    Bf16,
-}
-
-impl DetectorPrecision {
-    pub fn name(self) -> &'static str {
-        match self {
-            DetectorPrecision::Auto => "auto",
-            DetectorPrecision::Fp32 => "fp32",
-            DetectorPrecision::Bf16 => "bf16",
-        }
-    }
-}
-
-impl Default for DetectorSettings {
-    /// Person (0) and robot (1), the simulator's and GY-SLAM's ids; package (2) is static
-    /// unless carried, and a carried package lies inside its carrier's box. YOLOv5's
-    /// detect.py confidence default.
-    fn default() -> Self {
-        DetectorSettings {
-            dynamic_classes: vec![0, 1],
-            conf_threshold: 0.25,
-            timeout_ms: 250.0,
-            precision: DetectorPrecision::Auto,
-            workers: 2,
-            imgsz: None,
-        }
-    }
-}
-
 /// Camera and front-end settings of an RGB-D sequence.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {
@@ -128,209 +69,6 @@ pub struct Settings {
     pub depth_map_factor: f64,
     pub orb: OrbExtractorSettings,
     pub detector: DetectorSettings,
-}
-
-struct Reader<'a> {
-    doc: YamlDoc,
-    path: &'a Path,
-}
-
-impl Reader<'_> {
-    fn scalar(&self, key: &str) -> Result<Option<(String, usize)>> {
-        match self.doc.get(key) {
-            None => Ok(None),
-            Some(e) => match &e.value {
-                YamlValue::Scalar { text, .. } => Ok(Some((text.clone(), e.line))),
-                _ => Err(IoError::parse(
-                    self.path,
-                    e.line,
-                    format!("`{key}` must be a single value"),
-                )),
-            },
-        }
-    }
-
-    fn f64(&self, key: &str) -> Result<Option<f64>> {
-        let Some((text, line)) = self.scalar(key)? else {
-            return Ok(None);
-        };
-        match text.parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(Some(v)),
-            _ => Err(IoError::parse(
-                self.path,
-                line,
-                format!("`{key}`: `{text}` is not a finite number"),
-            )),
-        }
-    }
-
-    /// `Detector.DynamicClasses` (a sequence of class ids, or one id) and
-    /// `Detector.ConfThreshold` (in [0, 1]), defaults where absent.
-    fn detector(&self) -> Result<DetectorSettings> {
-        let defaults = DetectorSettings::default();
-        let key = "Detector.DynamicClasses";
-        let dynamic_classes = match self.doc.get(key) {
-            None => defaults.dynamic_classes,
-            Some(e) => {
-                let items: Vec<String> = match &e.value {
-                    YamlValue::Sequence(items) => items.clone(),
-                    YamlValue::Scalar { text, .. } => vec![text.clone()],
-                    _ => {
-                        return Err(IoError::parse(
-                            self.path,
-                            e.line,
-                            format!("`{key}` must be a list of class ids"),
-                        ))
-                    }
-                };
-                items
-                    .iter()
-                    .map(|t| {
-                        t.trim()
-                            .parse::<usize>()
-                            .map_err(|_| IoError::parse(self.path, e.line, format!("`{key}`: `{t}` is not a class id")))
-                    })
-                    .collect::<Result<Vec<usize>>>()?
-            }
-        };
-        let conf_key = "Detector.ConfThreshold";
-        let conf_threshold = match self.f64(conf_key)? {
-            None => defaults.conf_threshold,
-            Some(c) if (0.0..=1.0).contains(&c) => c,
-            Some(c) => {
-                let line = self.doc.get(conf_key).map_or(0, |e| e.line);
-                return Err(IoError::parse(
-                    self.path,
-                    line,
-                    format!("`{conf_key}` must be in [0, 1], found {c}"),
-                ));
-            }
-        };
-        let timeout_key = "Detector.TimeoutMs";
-        let timeout_ms = match self.f64(timeout_key)? {
-            None => defaults.timeout_ms,
-            Some(t) if t > 0.0 => t,
-            Some(t) => {
-                let line = self.doc.get(timeout_key).map_or(0, |e| e.line);
-                return Err(IoError::parse(
-                    self.path,
-                    line,
-                    format!("`{timeout_key}` must be a positive number of milliseconds, found {t}"),
-                ));
-            }
-        };
-        let precision_key = "Detector.Precision";
-        let precision = match self.scalar(precision_key)? {
-            None => defaults.precision,
-            Some((v, line)) => match v.trim_matches(|c| c == '"' || c == '\'').to_ascii_lowercase().as_str() {
-                "auto" => DetectorPrecision::Auto,
-                "fp32" => DetectorPrecision::Fp32,
-                "bf16" => DetectorPrecision::Bf16,
-                other => {
-                    return Err(IoError::parse(
-                        self.path,
-                        line,
-                        format!("`{precision_key}` must be auto, fp32 or bf16, found `{other}`"),
-                    ))
-                }
-            },
-        };
-        let workers_key = "Detector.Workers";
-        let workers = match self.u32(workers_key)? {
-            None => defaults.workers,
-            Some(0) => {
-                let line = self.doc.get(workers_key).map_or(0, |e| e.line);
-                return Err(IoError::parse(
-                    self.path,
-                    line,
-                    format!("`{workers_key}` must be at least 1"),
-                ));
-            }
-            Some(w) => w as usize,
-        };
-        let imgsz_key = "Detector.ImageSize";
-        let imgsz = match self.u32(imgsz_key)? {
-            None => None,
-            Some(n) if n % 32 == 0 && (32..=MAX_DETECTOR_IMGSZ).contains(&n) => Some(n as usize),
-            Some(n) => {
-                let line = self.doc.get(imgsz_key).map_or(0, |e| e.line);
-                return Err(IoError::parse(
-                    self.path,
-                    line,
-                    format!("`{imgsz_key}` must be a multiple of 32 (the network's stride) from 32 to {MAX_DETECTOR_IMGSZ}, found {n}"),
-                ));
-            }
-        };
-        Ok(DetectorSettings {
-            dynamic_classes,
-            conf_threshold,
-            timeout_ms,
-            precision,
-            workers,
-            imgsz,
-        })
-    }
-
-    fn required_f64(&self, key: &str) -> Result<f64> {
-        self.f64(key)?.ok_or_else(|| IoError::MissingKey {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-        })
-    }
-
-    /// A non-negative integer; `1000.0` is accepted as OpenCV would read it.
-    fn u32(&self, key: &str) -> Result<Option<u32>> {
-        let Some(v) = self.f64(key)? else {
-            return Ok(None);
-        };
-        if v < 0.0 || v.fract() != 0.0 || v > u32::MAX as f64 {
-            let line = self.doc.get(key).map_or(0, |e| e.line);
-            return Err(IoError::parse(
-                self.path,
-                line,
-                format!("`{key}` must be a non-negative integer, found {v}"),
-            ));
-        }
-        Ok(Some(v as u32))
-    }
-
-    fn required_u32(&self, key: &str) -> Result<u32> {
-        self.u32(key)?.ok_or_else(|| IoError::MissingKey {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-        })
-    }
-
-    /// A parse error at `key`'s line.
-    fn bad_value(&self, key: &str, message: String) -> IoError {
-        let line = self.doc.get(key).map_or(0, |e| e.line);
-        IoError::parse(self.path, line, message)
-    }
-
-    fn at_least_one(&self, key: &str, value: u32) -> Result<u32> {
-        if value >= 1 {
-            return Ok(value);
-        }
-        Err(self.bad_value(key, format!("`{key}` must be at least 1")))
-    }
-
-    /// A principal-point coordinate, which must lie in the image: `0 <= value <= size`.
-    fn inside(&self, key: &str, value: f64, size: u32) -> Result<f64> {
-        if (0.0..=size as f64).contains(&value) {
-            return Ok(value);
-        }
-        Err(self.bad_value(
-            key,
-            format!("`{key}` {value} lies outside the image (0 to {size} pixels)"),
-        ))
-    }
-
-    fn positive(&self, key: &str, value: f64) -> Result<f64> {
-        if value > 0.0 {
-            return Ok(value);
-        }
-        Err(self.bad_value(key, format!("`{key}` must be positive, found {value}")))
-    }
 }
 
 impl Settings {
@@ -573,22 +311,7 @@ impl Settings {
             o.ini_th_fast,
             o.min_th_fast
         );
-        let classes: Vec<String> = self.detector.dynamic_classes.iter().map(|c| c.to_string()).collect();
-        let _ = write!(
-            s,
-            "\n# gyslam: class ids treated as dynamic, the detections' confidence threshold, and how long a\n# frame's detection may take before the frame is tracked without boxes; the network's arithmetic\n# (auto: bf16 on AMX tiles where the CPU has them, else fp32); frames detected at once, a thread each\nDetector.DynamicClasses: [{}]\nDetector.ConfThreshold: {}\nDetector.TimeoutMs: {}\nDetector.Precision: {}\nDetector.Workers: {}\n",
-            classes.join(", "),
-            yaml_float(self.detector.conf_threshold),
-            yaml_float(self.detector.timeout_ms),
-            self.detector.precision.name(),
-            self.detector.workers
-        );
-        if let Some(n) = self.detector.imgsz {
-            let _ = writeln!(
-                s,
-                "# the network's input size (default: the size its weights were trained at)\nDetector.ImageSize: {n}"
-            );
-        }
+        self.detector.write_yaml(&mut s);
         s
     }
 }
@@ -607,11 +330,11 @@ fn yaml_float(v: f64) -> String {
 mod tests {
     use super::*;
 
-    const ORBSLAM2_TUM1: &str = "%YAML:1.0\n\n# Camera Parameters. Adjust them!\nCamera.fx: 517.306408\nCamera.fy: 516.469215\nCamera.cx: 318.643040\nCamera.cy: 255.313989\n\nCamera.k1: 0.262383\nCamera.k2: -0.953104\nCamera.p1: -0.005358\nCamera.p2: 0.002628\nCamera.k3: 1.163314\n\nCamera.width: 640\nCamera.height: 480\n\n# Camera frames per second \nCamera.fps: 30.0\n\n# IR projector baseline times fx (aprox.)\nCamera.bf: 40.0\n\n# Color order of the images (0: BGR, 1: RGB. It is ignored if images are grayscale)\nCamera.RGB: 1\n\n# Close/Far threshold. Baseline times.\nThDepth: 40.0\n\n# Deptmap values factor \nDepthMapFactor: 5000.0\n\nORBextractor.nFeatures: 1000\nORBextractor.scaleFactor: 1.2\nORBextractor.nLevels: 8\nORBextractor.iniThFAST: 20\nORBextractor.minThFAST: 7\n\nViewer.KeyFrameSize: 0.05\nViewer.PointSize:2\n";
+    pub(super) const ORBSLAM2_TUM1: &str = "%YAML:1.0\n\n# Camera Parameters. Adjust them!\nCamera.fx: 517.306408\nCamera.fy: 516.469215\nCamera.cx: 318.643040\nCamera.cy: 255.313989\n\nCamera.k1: 0.262383\nCamera.k2: -0.953104\nCamera.p1: -0.005358\nCamera.p2: 0.002628\nCamera.k3: 1.163314\n\nCamera.width: 640\nCamera.height: 480\n\n# Camera frames per second \nCamera.fps: 30.0\n\n# IR projector baseline times fx (aprox.)\nCamera.bf: 40.0\n\n# Color order of the images (0: BGR, 1: RGB. It is ignored if images are grayscale)\nCamera.RGB: 1\n\n# Close/Far threshold. Baseline times.\nThDepth: 40.0\n\n# Deptmap values factor \nDepthMapFactor: 5000.0\n\nORBextractor.nFeatures: 1000\nORBextractor.scaleFactor: 1.2\nORBextractor.nLevels: 8\nORBextractor.iniThFAST: 20\nORBextractor.minThFAST: 7\n\nViewer.KeyFrameSize: 0.05\nViewer.PointSize:2\n";
 
-    const ORBSLAM3_TUM3: &str = "%YAML:1.0\n\nFile.version: \"1.0\"\n\nCamera.type: \"PinHole\"\n\nCamera1.fx: 535.4\nCamera1.fy: 539.2\nCamera1.cx: 320.1\nCamera1.cy: 247.6\n\nCamera1.k1: 0.0\nCamera1.k2: 0.0\nCamera1.p1: 0.0\nCamera1.p2: 0.0\n\nCamera.width: 640\nCamera.height: 480\n\nCamera.fps: 30\nCamera.RGB: 1\n\nStereo.ThDepth: 40.0\nStereo.b: 0.0747\n\nRGBD.DepthMapFactor: 5000.0 # 1.0 for ROS_bag\n\nORBextractor.nFeatures: 1000\nORBextractor.scaleFactor: 1.2\nORBextractor.nLevels: 8\nORBextractor.iniThFAST: 20\nORBextractor.minThFAST: 7\n";
+    pub(super) const ORBSLAM3_TUM3: &str = "%YAML:1.0\n\nFile.version: \"1.0\"\n\nCamera.type: \"PinHole\"\n\nCamera1.fx: 535.4\nCamera1.fy: 539.2\nCamera1.cx: 320.1\nCamera1.cy: 247.6\n\nCamera1.k1: 0.0\nCamera1.k2: 0.0\nCamera1.p1: 0.0\nCamera1.p2: 0.0\n\nCamera.width: 640\nCamera.height: 480\n\nCamera.fps: 30\nCamera.RGB: 1\n\nStereo.ThDepth: 40.0\nStereo.b: 0.0747\n\nRGBD.DepthMapFactor: 5000.0 # 1.0 for ROS_bag\n\nORBextractor.nFeatures: 1000\nORBextractor.scaleFactor: 1.2\nORBextractor.nLevels: 8\nORBextractor.iniThFAST: 20\nORBextractor.minThFAST: 7\n";
 
-    fn parse(text: &str) -> Result<Settings> {
+    pub(super) fn parse(text: &str) -> Result<Settings> {
         Settings::parse(text, Path::new("cam.yaml"))
     }
 
@@ -739,64 +462,5 @@ mod tests {
         assert_eq!(s.fps, 30.0);
         assert!(s.rgb);
         assert_eq!(s.detector, DetectorSettings::default());
-    }
-
-    #[test]
-    fn detector_keys_are_read_written_and_checked() {
-        let text = format!("{ORBSLAM3_TUM3}Detector.DynamicClasses: [0, 1, 2]\nDetector.ConfThreshold: 0.4\n");
-        let s = parse(&text).unwrap();
-        assert_eq!(s.detector.dynamic_classes, vec![0, 1, 2]);
-        assert_eq!(s.detector.conf_threshold, 0.4);
-        assert_eq!(parse(&s.to_orbslam3_yaml()).unwrap().detector, s.detector);
-        let one = format!("{ORBSLAM3_TUM3}Detector.DynamicClasses: 0\n");
-        assert_eq!(parse(&one).unwrap().detector.dynamic_classes, vec![0]);
-        let bad = format!("{ORBSLAM3_TUM3}Detector.DynamicClasses: [0, person]\n");
-        assert!(parse(&bad)
-            .unwrap_err()
-            .to_string()
-            .contains("`person` is not a class id"));
-        let t = format!("{ORBSLAM3_TUM3}Detector.TimeoutMs: 40\n");
-        assert_eq!(parse(&t).unwrap().detector.timeout_ms, 40.0);
-        let t = format!("{ORBSLAM3_TUM3}Detector.TimeoutMs: 0\n");
-        assert!(parse(&t).unwrap_err().to_string().contains("TimeoutMs"));
-        let conf = format!("{ORBSLAM3_TUM3}Detector.ConfThreshold: 1.5\n");
-        assert!(parse(&conf).unwrap_err().to_string().contains("must be in [0, 1]"));
-        assert_eq!(
-            parse(ORBSLAM3_TUM3).unwrap().detector.precision,
-            DetectorPrecision::Auto
-        );
-        for (name, want) in [
-            ("bf16", DetectorPrecision::Bf16),
-            ("fp32", DetectorPrecision::Fp32),
-            ("auto", DetectorPrecision::Auto),
-        ] {
-            let p = format!("{ORBSLAM3_TUM3}Detector.Precision: {name}\n");
-            let parsed = parse(&p).unwrap();
-            assert_eq!(parsed.detector.precision, want);
-            assert_eq!(parse(&parsed.to_orbslam3_yaml()).unwrap().detector, parsed.detector);
-        }
-        let p = format!("{ORBSLAM3_TUM3}Detector.Precision: int4\n");
-        let e = parse(&p).unwrap_err().to_string();
-        assert!(e.contains("auto, fp32 or bf16") && e.contains("int4"), "{e}");
-        assert_eq!(parse(ORBSLAM3_TUM3).unwrap().detector.workers, 2);
-        let w = parse(&format!("{ORBSLAM3_TUM3}Detector.Workers: 3\n")).unwrap();
-        assert_eq!(w.detector.workers, 3);
-        assert_eq!(parse(&w.to_orbslam3_yaml()).unwrap().detector, w.detector);
-        for bad in ["0", "1.5", "-1", "two"] {
-            let e = parse(&format!("{ORBSLAM3_TUM3}Detector.Workers: {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(e.contains("Detector.Workers"), "{bad}: {e}");
-        }
-        assert_eq!(parse(ORBSLAM3_TUM3).unwrap().detector.imgsz, None);
-        let sized = parse(&format!("{ORBSLAM3_TUM3}Detector.ImageSize: 416\n")).unwrap();
-        assert_eq!(sized.detector.imgsz, Some(416));
-        assert_eq!(parse(&sized.to_orbslam3_yaml()).unwrap().detector, sized.detector);
-        for bad in ["400", "0", "2560", "-32", "big"] {
-            let e = parse(&format!("{ORBSLAM3_TUM3}Detector.ImageSize: {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(e.contains("Detector.ImageSize"), "{bad}: {e}");
-        }
     }
 }
