@@ -275,7 +275,7 @@ fn bad_datasets_are_reported_not_panicked_on() {
 }
 
 /// The shipped model on a validation set from seeds it never saw. The goal is an
-/// mAP@0.5 of at least 0.90; the shipped model reaches ~0.80 (docs/BENCHMARKS.md, 300 unseen
+/// mAP@0.5 of at least 0.90; the shipped model reaches 0.822 (docs/BENCHMARKS.md, 300 unseen
 /// images), so this is a regression guard at its level, not the goal.
 #[test]
 fn the_shipped_model_generalises_to_unseen_seeds() {
