@@ -114,6 +114,22 @@ fn round_even(v: f32) -> i32 {
     ((v + MAGIC).to_bits() as i32) - 0x4B40_0000
 }
 
+/// ORB-SLAM's split of `n_features` over the levels, in geometric proportion:
+/// n (1 - f) / (1 - f^L) f^k with f = 1 / scale, rounded, the rest on the top level.
+fn level_budgets(n_features: usize, scale_factor: f32, n_levels: usize) -> Vec<usize> {
+    let factor = 1.0 / scale_factor;
+    let mut desired = n_features as f32 * (1.0 - factor) / (1.0 - factor.powi(n_levels as i32));
+    let mut budgets = vec![0usize; n_levels];
+    let mut sum = 0usize;
+    for f in budgets.iter_mut().take(n_levels - 1) {
+        *f = round_even(desired).max(0) as usize;
+        sum += *f;
+        desired *= factor;
+    }
+    budgets[n_levels - 1] = n_features.saturating_sub(sum);
+    budgets
+}
+
 impl OrbExtractor {
     pub fn new(params: OrbParams) -> Result<Self, OrbError> {
         if params.n_levels == 0 || params.n_levels > 32 {
@@ -136,17 +152,7 @@ impl OrbExtractor {
             scale[k] = scale[k - 1] * params.scale_factor;
         }
         let inv_scale: Vec<f32> = scale.iter().map(|s| 1.0 / s).collect();
-        // Budgets in geometric proportion: n (1 - f) / (1 - f^L) f^k, rounded, the rest on top.
-        let factor = 1.0 / params.scale_factor;
-        let mut desired = params.n_features as f32 * (1.0 - factor) / (1.0 - factor.powi(params.n_levels as i32));
-        let mut features_per_level = vec![0usize; params.n_levels];
-        let mut sum = 0usize;
-        for f in features_per_level.iter_mut().take(params.n_levels - 1) {
-            *f = round_even(desired).max(0) as usize;
-            sum += *f;
-            desired *= factor;
-        }
-        features_per_level[params.n_levels - 1] = params.n_features.saturating_sub(sum);
+        let features_per_level = level_budgets(params.n_features, params.scale_factor, params.n_levels);
         let mut pattern_x = [0f32; 512];
         let mut pattern_y = [0f32; 512];
         for (i, p) in BIT_PATTERN_31.iter().enumerate() {
@@ -211,6 +217,33 @@ impl OrbExtractor {
     /// Extract features; no feature is detected where `mask` is set. `threads > 1` spreads the
     /// pyramid levels over that many threads (same result as one thread).
     pub fn extract(&self, image: &GrayImage, mask: Option<&FeatureMask>, threads: usize) -> Result<Features, OrbError> {
+        self.extract_levels(image, mask, &self.features_per_level, threads)
+    }
+
+    /// As [`OrbExtractor::extract`], with `n_features` in place of the settings' budget for
+    /// this image (split over the levels the same way). A caller that masks part of an image
+    /// uses it to keep the features' density over what is open, rather than their count.
+    pub fn extract_with_budget(
+        &self,
+        image: &GrayImage,
+        mask: Option<&FeatureMask>,
+        n_features: usize,
+        threads: usize,
+    ) -> Result<Features, OrbError> {
+        if n_features == self.params.n_features {
+            return self.extract(image, mask, threads);
+        }
+        let budgets = level_budgets(n_features, self.params.scale_factor, self.params.n_levels);
+        self.extract_levels(image, mask, &budgets, threads)
+    }
+
+    fn extract_levels(
+        &self,
+        image: &GrayImage,
+        mask: Option<&FeatureMask>,
+        budgets: &[usize],
+        threads: usize,
+    ) -> Result<Features, OrbError> {
         self.check_size(image)?;
         if let Some(m) = mask {
             if (m.width, m.height) != (image.width, image.height) {
@@ -233,14 +266,14 @@ impl OrbExtractor {
                 levels
                     .par_iter()
                     .enumerate()
-                    .map(|(k, img)| self.extract_level(k, img, mask))
+                    .map(|(k, img)| self.extract_level(k, img, mask, budgets[k]))
                     .collect()
             })
         } else {
             levels
                 .iter()
                 .enumerate()
-                .map(|(k, img)| self.extract_level(k, img, mask))
+                .map(|(k, img)| self.extract_level(k, img, mask, budgets[k]))
                 .collect()
         };
         for level in upper {
@@ -256,19 +289,25 @@ impl OrbExtractor {
 
     /// Detection, distribution, orientation and description on one level (compiled for AVX2
     /// too, chosen at run time: the orientation, Harris and descriptor loops inline into it).
-    fn extract_level(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
-        crate::simd_dispatch!(extract_level_impl(self, level, img, mask))
+    fn extract_level(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>, budget: usize) -> Features {
+        crate::simd_dispatch!(extract_level_impl(self, level, img, mask, budget))
     }
 }
 
 #[inline(always)]
-fn extract_level_impl(ex: &OrbExtractor, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
-    ex.extract_level_body(level, img, mask)
+fn extract_level_impl(
+    ex: &OrbExtractor,
+    level: usize,
+    img: &GrayImage,
+    mask: Option<&FeatureMask>,
+    budget: usize,
+) -> Features {
+    ex.extract_level_body(level, img, mask, budget)
 }
 
 impl OrbExtractor {
     #[inline(always)]
-    fn extract_level_body(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>) -> Features {
+    fn extract_level_body(&self, level: usize, img: &GrayImage, mask: Option<&FeatureMask>, budget: usize) -> Features {
         let scale = self.scale[level];
         let allowed = |c: &Corner| mask.is_none_or(|m| !m.forbidden(c.x as f32 * scale, c.y as f32 * scale));
         let min_border = (EDGE_THRESHOLD - 3) as i32;
@@ -312,7 +351,7 @@ impl OrbExtractor {
         // where the level is short of corners: when the initial threshold already found its
         // budget, the weak retry corners would hardly enter the pool, and on low-texture
         // images the retry costs a fifth of the extraction time.
-        let fallback_matters = self.params.pool_factor.is_none() || corners.len() < self.features_per_level[level];
+        let fallback_matters = self.params.pool_factor.is_none() || corners.len() < budget;
         if self.params.min_th_fast < self.params.ini_th_fast && fallback_matters {
             // Runs of neighbouring empty cells in a cell row are searched as one rectangle:
             // fewer, longer rows for the vector code. Suppression then also works across the
@@ -351,7 +390,6 @@ impl OrbExtractor {
             corners.extend(extra);
         }
 
-        let budget = self.features_per_level[level];
         let to_candidate = |c: &Corner, response: f32| Candidate {
             x: (c.x as i32 - min_border) as f32,
             y: (c.y as i32 - min_border) as f32,
@@ -512,5 +550,28 @@ mod tests {
             e.extract(&GrayImage::new(640, 480), Some(&mask), 1),
             Err(OrbError::MaskSize { .. })
         ));
+    }
+
+    #[test]
+    fn a_budget_per_image_splits_like_the_settings_and_changes_only_the_count() {
+        let e = OrbExtractor::new(OrbParams::default()).unwrap();
+        let img = crate::gray::noise_image(640, 480, 7);
+        let mut mask = FeatureMask::new(640, 480);
+        mask.forbid_box(200.0, 100.0, 440.0, 380.0);
+        let base = e.extract(&img, Some(&mask), 1).unwrap();
+        // The settings' own budget is the plain extraction, bit for bit.
+        let same = e.extract_with_budget(&img, Some(&mask), 1000, 1).unwrap();
+        assert_eq!(base.keypoints, same.keypoints);
+        assert_eq!(base.descriptors, same.descriptors);
+        // A larger budget gives more features and never one where the mask forbids them.
+        let more = e.extract_with_budget(&img, Some(&mask), 1500, 1).unwrap();
+        assert!(
+            more.keypoints.len() > base.keypoints.len() + 300,
+            "{} vs {}",
+            more.keypoints.len(),
+            base.keypoints.len()
+        );
+        assert!(more.keypoints.iter().all(|k| !mask.forbidden(k.x, k.y)));
+        assert_eq!(level_budgets(1500, 1.2, 8).iter().sum::<usize>(), 1500);
     }
 }

@@ -177,12 +177,16 @@ fn extract(
         let size = frame.rgb.dimensions();
         let depth_size = (frame.depth.width as usize, frame.depth.height as usize);
         let depth = frame.depth.to_metres();
+        let mut budget = extractor.params().n_features;
         let mask = match filter {
             DynamicFilter::Box => box_mask(&boxes, size),
             // The depth image is registered to the colour one (same size) in TUM layout; where
             // it is not, there is no per-pixel object and the whole box is masked.
             DynamicFilter::BoxDepth if depth_size == (size.0 as usize, size.1 as usize) => {
-                object_mask(&boxes, &depth, depth_size)
+                object_mask(&boxes, &depth, depth_size).map(|object| {
+                    budget = object.budget(budget);
+                    object.mask
+                })
             }
             DynamicFilter::BoxDepth => box_mask(&boxes, size),
             DynamicFilter::BoxStill => {
@@ -194,7 +198,9 @@ fn extract(
         let gray = GrayImage::from_dynamic(&colour).map_err(|e| e.to_string())?;
         // The colour buffer moves on to the dense mapper (no copy: it already is RGB8).
         let rgb = keep_rgb.then(|| colour.into_rgb8().into_raw());
-        let features = extractor.extract(&gray, mask.as_ref(), 1).map_err(|e| e.to_string())?;
+        let features = extractor
+            .extract_with_budget(&gray, mask.as_ref(), budget, 1)
+            .map_err(|e| e.to_string())?;
         Ok((features, depth, depth_size, rgb))
     });
     Prepared {
@@ -293,6 +299,9 @@ pub struct Stats {
     /// Frames the detector gave no boxes for (tracked without them).
     detection_failures: usize,
     frames_with_boxes: usize,
+    /// Keypoints extracted per frame, median (`box-depth` raises the budget with the area it
+    /// opens inside the boxes).
+    keypoints_per_frame: f64,
     /// With `--motion-check`: keypoints found on moving objects, and how many had a match.
     #[serde(skip_serializing_if = "Option::is_none")]
     motion_check: Option<MotionCheckStats>,
@@ -382,6 +391,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     let (mut tracked, mut lost, mut skipped) = (0, 0, 0);
     let (mut detection_failures, mut frames_with_boxes) = (0, 0);
     let mut implausible_depth = 0;
+    let mut keypoints: Vec<f64> = Vec::new();
     let depth_factor = settings.depth_map_factor;
     let mut still = StillBoxes::new(tracker.rig.camera);
     let still_boxes = Arc::clone(&still.latest);
@@ -404,6 +414,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
                 skipped += 1;
             }
             Ok((features, depth, (w, h), rgb)) => {
+                keypoints.push(features.keypoints.len() as f64);
                 if implausible(&depth) {
                     if implausible_depth == 0 {
                         bar.suspend(|| {
@@ -581,6 +592,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         },
         detection_failures,
         frames_with_boxes,
+        keypoints_per_frame: median(&mut keypoints),
         motion_check: motion_check.then_some(MotionCheckStats {
             moved_keypoints: tracker.moved_keypoints,
             moved_matches: tracker.moved_matches,

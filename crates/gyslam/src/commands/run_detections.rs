@@ -295,7 +295,8 @@ pub enum DynamicFilter {
     Box,
     /// Inside a box, only the object is dropped: features clearly behind its depth (the
     /// background seen around a person) are kept, except in the box's bottom quarter (legs and
-    /// feet, at the floor's depth).
+    /// feet, at the floor's depth). The feature budget grows with the background so kept, up
+    /// to twice the settings' (`box`'s density of features over what is open).
     BoxDepth,
     /// As `box`, but boxes whose content has not moved (checked by geometry against an earlier
     /// frame) are not masked: a person sitting still helps tracking.
@@ -316,16 +317,40 @@ impl DynamicFilter {
 /// reads a 31-pixel patch, so a corner next to a person partly describes the person.
 pub const SILHOUETTE_MARGIN: usize = 10;
 
+/// The most `box-depth` raises the extractor's budget by (see [`ObjectMask::budget`]): with
+/// boxes over most of the view, keeping `box`'s density there would cost the tracker several
+/// times its usual features.
+pub const MAX_BUDGET_GAIN: f64 = 2.0;
+
+/// `BoxDepth`'s mask, and how much of the image it opens against the whole boxes.
+pub struct ObjectMask {
+    pub mask: FeatureMask,
+    /// Open pixels under `mask` over open pixels under `box`'s mask (1 or more).
+    pub open_gain: f64,
+}
+
+impl ObjectMask {
+    /// The extractor's budget for this frame, given the settings' `n_features`: as many features
+    /// per open pixel as `box` would extract, so the background kept inside the boxes is
+    /// added to the features outside them rather than drawn from them. With a fixed budget,
+    /// `box-depth` moved features from the rest of the image to the background behind the
+    /// people, often beyond `ThDepth`, and on a moving camera (which sees that background
+    /// from outside the boxes anyway) came out 2-5% worse than `box` on three of ten sitting
+    /// halfsphere seeds (docs/BENCHMARKS.md).
+    pub fn budget(&self, n_features: usize) -> usize {
+        (n_features as f64 * self.open_gain.clamp(1.0, MAX_BUDGET_GAIN)).round() as usize
+    }
+}
+
 /// `BoxDepth`'s mask: inside each box, the object's pixels (not clearly behind its depth, or
 /// without depth) and the box's bottom [`gy_dense::dynamic::FEET_SHARE`], grown by [`SILHOUETTE_MARGIN`] but not
-/// beyond the boxes; the background seen around the object stays open. Masking before
-/// extraction lets the extractor spend its feature budget on what is left. `None` without boxes.
+/// beyond the boxes; the background seen around the object stays open. `None` without boxes.
 ///
 /// The mask is a subset of `box`'s on purpose: growing the object out of its box took the
 /// chairs and desk edges right around a seated person, the nearest static structure and so
 /// the one that pins the camera's translation best, and doubled the ATE of still-camera
 /// sitting sequences against `box` (4.70 vs 2.38 mm; 2.42 with the growth kept in the box).
-pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, usize)) -> Option<FeatureMask> {
+pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, usize)) -> Option<ObjectMask> {
     if boxes.is_empty() {
         return None;
     }
@@ -337,9 +362,11 @@ pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, u
     for (g, &i) in grown.iter_mut().zip(&inside.data) {
         *g &= i;
     }
+    let open = |m: &[u8]| m.iter().filter(|&&v| v == 0).count();
+    let open_gain = open(&grown) as f64 / open(&inside.data).max(1) as f64;
     let mut mask = FeatureMask::new(width, height);
     mask.data = grown;
-    Some(mask)
+    Some(ObjectMask { mask, open_gain })
 }
 
 /// Binary dilation by a (2r+1)-square, separably with running counts: O(pixels). The vertical
@@ -396,7 +423,8 @@ mod tests {
                 depth[y * w + x] = 1.0;
             }
         }
-        let mask = object_mask(&[[10.0, 0.0, 70.0, 40.0]], &depth, (w, h)).unwrap();
+        let object = object_mask(&[[10.0, 0.0, 70.0, 40.0]], &depth, (w, h)).unwrap();
+        let mask = &object.mask;
         assert!(mask.forbidden(40.0, 10.0), "the person");
         assert!(mask.forbidden(21.0, 10.0) && mask.forbidden(59.0, 10.0), "its rim");
         assert!(
@@ -412,9 +440,18 @@ mod tests {
         );
         assert!(mask.forbidden(12.0, 21.0) && !mask.forbidden(12.0, 19.0), "its rim");
         assert!(!mask.forbidden(75.0, 35.0), "outside the box");
+        // The box leaves 800 of the 3200 pixels open; the object mask 1200 (the wall beside
+        // the person in the top 20 rows): the budget grows by half, up to its cap.
+        assert_eq!(object.open_gain, 1.5);
+        assert_eq!(object.budget(1000), 1500);
+        let wide = ObjectMask {
+            mask: FeatureMask::new(1, 1),
+            open_gain: 7.0,
+        };
+        assert_eq!(wide.budget(1000), 2000);
         // An object at the box's edge does not grow out of it: what lies outside the boxes
         // is open, as with `box`.
-        let at_edge = object_mask(&[[30.0, 0.0, 50.0, 40.0]], &depth, (w, h)).unwrap();
+        let at_edge = object_mask(&[[30.0, 0.0, 50.0, 40.0]], &depth, (w, h)).unwrap().mask;
         assert!(at_edge.forbidden(30.0, 20.0) && at_edge.forbidden(49.0, 20.0));
         assert!(!at_edge.forbidden(29.0, 20.0) && !at_edge.forbidden(50.0, 20.0));
         assert!(object_mask(&[], &depth, (w, h)).is_none());
