@@ -359,11 +359,14 @@ pub fn object_mask(boxes: &[[f32; 4]], depth: &[f32], (width, height): (usize, u
     let mut object = vec![0u8; width * height];
     mark_objects(boxes, &limits, depth, width, height, &mut object);
     let mut grown = dilate(&object, width, height, SILHOUETTE_MARGIN);
+    // One pass keeps the object inside its boxes and counts what each mask leaves open.
+    let (mut open_object, mut open_boxes) = (0usize, 0usize);
     for (g, &i) in grown.iter_mut().zip(&inside.data) {
         *g &= i;
+        open_object += (*g == 0) as usize;
+        open_boxes += (i == 0) as usize;
     }
-    let open = |m: &[u8]| m.iter().filter(|&&v| v == 0).count();
-    let open_gain = open(&grown) as f64 / open(&inside.data).max(1) as f64;
+    let open_gain = open_object as f64 / open_boxes.max(1) as f64;
     let mut mask = FeatureMask::new(width, height);
     mask.data = grown;
     Some(ObjectMask { mask, open_gain })
