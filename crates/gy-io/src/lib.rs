@@ -21,7 +21,9 @@ pub mod trajectory;
 pub use depth::DepthImage;
 pub use error::IoError;
 pub use sequence::{Frame, FrameRef, Frames, SequenceOptions, TumSequence};
-pub use settings::{DetectorPrecision, DetectorSettings, OrbExtractorSettings, Settings, SettingsFormat};
+pub use settings::{
+    DetectorPrecision, DetectorSettings, KeyFrameSettings, OrbExtractorSettings, Settings, SettingsFormat,
+};
 pub use trajectory::{StampOrder, Trajectory};
 
 pub type Result<T, E = IoError> = std::result::Result<T, E>;

@@ -30,5 +30,5 @@ pub use map::{KeyFrame, KeyFrameId, Map, MapPoint, MapPointId};
 pub use mapper::{Mapper, MappingStats, SharedMap};
 pub use motion_check::{MotionCheck, MotionCheckParams};
 pub use rig::Rig;
-pub use tracking::{TrackOutcome, TrackState, Tracker, TrackingParams};
+pub use tracking::{MovedKeyFrameRule, TrackOutcome, TrackState, Tracker, TrackingParams};
 pub use trajectory::FramePoses;

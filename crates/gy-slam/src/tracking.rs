@@ -40,6 +40,30 @@ pub struct TrackingParams {
     /// Fill [`TrackOutcome::inlier_pixels`] (for evaluations against instance masks; off, a
     /// frame's outcome carries no copy of its inliers).
     pub report_inlier_pixels: bool,
+    /// The moved-camera keyframe rule (beyond ORB-SLAM); `None`: ORB-SLAM's rule alone.
+    pub moved_keyframe: Option<MovedKeyFrameRule>,
+}
+
+/// A camera that tracks well still takes a keyframe `after_frames` frames after the last one
+/// once it has turned `rotation` radians or travelled `translation` metres from its reference
+/// keyframe. ORB-SLAM's rule waits until tracking weakens, which a slow camera in a
+/// well-mapped room may not do for hundreds of frames: no new points reach the map and local
+/// bundle adjustment has nothing new to correct, so slow drift builds up. A still camera
+/// never meets this rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MovedKeyFrameRule {
+    pub after_frames: u64,
+    pub rotation: f64,
+    pub translation: f64,
+}
+
+impl MovedKeyFrameRule {
+    /// Whether a camera at `pose` has moved far enough from its reference keyframe at
+    /// `reference` (both world-to-camera).
+    pub fn moved(&self, pose: &Se3, reference: &Se3) -> bool {
+        let relative = pose * reference.inverse();
+        relative.rotation.angle() > self.rotation || relative.translation.vector.norm() > self.translation
+    }
 }
 
 impl TrackingParams {
@@ -52,6 +76,7 @@ impl TrackingParams {
             lost_frames_before_new_map: (3.0 * fps).round().max(1.0) as u64,
             motion_check: None,
             report_inlier_pixels: false,
+            moved_keyframe: None,
         }
     }
 }
@@ -543,9 +568,23 @@ impl Tracker {
         let c1b = since >= 1 && idle; // min frames 0
         let c1c = (self.inliers as f64) < reference_matches as f64 * 0.25 || need_close;
         let c2 = ((self.inliers as f64) < reference_matches as f64 * ratio || need_close) && self.inliers > 15;
+        let mapping_free = idle || self.mapper.queued() < 3;
         // ORB-SLAM for RGB-D: a busy local mapping still takes keyframes while fewer than
         // three wait.
-        (c1a || c1b || c1c) && c2 && (idle || self.mapper.queued() < 3)
+        if (c1a || c1b || c1c) && c2 && mapping_free {
+            return true;
+        }
+        let Some(rule) = self.params.moved_keyframe else {
+            return false;
+        };
+        let moved = || {
+            let reference = self.reference.and_then(|k| map.keyframe(k)).map(|kf| kf.pose);
+            match (frame.pose, reference) {
+                (Some(pose), Some(reference)) => rule.moved(&pose, &reference),
+                _ => false,
+            }
+        };
+        since >= rule.after_frames && self.inliers > 15 && mapping_free && moved()
     }
 
     /// A keyframe from the frame: its matches become observations, and its closest keypoints
@@ -586,5 +625,36 @@ impl Tracker {
         self.reference = Some(id);
         self.last_keyframe_frame = frame.id;
         id
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn the_moved_rule_measures_turn_and_travel_from_the_reference() {
+        let rule = MovedKeyFrameRule {
+            after_frames: 30,
+            rotation: 2f64.to_radians(),
+            translation: 0.02,
+        };
+        let reference = Se3::from_parts(
+            Translation3::new(0.3, -0.2, 1.0),
+            UnitQuaternion::from_euler_angles(0.1, 0.4, -0.2),
+        );
+        // Camera motion in the reference camera's frame: T_cur_w = delta * T_ref_w.
+        let after = |axis: Vector3<f64>, degrees: f64, travel: Vector3<f64>| {
+            let turn = UnitQuaternion::from_scaled_axis(axis.normalize() * degrees.to_radians());
+            Se3::from_parts(Translation3::from(travel), turn) * reference
+        };
+        let none = Vector3::zeros();
+        assert!(!rule.moved(&reference, &reference));
+        assert!(!rule.moved(&after(Vector3::y(), 1.9, none), &reference));
+        assert!(rule.moved(&after(Vector3::y(), 2.1, none), &reference));
+        assert!(rule.moved(&after(Vector3::new(1.0, 1.0, 0.0), 2.1, none), &reference));
+        assert!(!rule.moved(&after(Vector3::x(), 0.0, Vector3::new(0.0, 0.019, 0.0)), &reference));
+        assert!(rule.moved(&after(Vector3::x(), 0.0, Vector3::new(0.015, 0.0, 0.015)), &reference));
     }
 }

@@ -624,3 +624,54 @@ fn box_still_unmasks_people_who_sit_still_and_keeps_walkers_masked() {
         share[1]
     );
 }
+
+/// Lines of OUT/keyframes.txt (one keyframe each).
+fn keyframe_count(out: &Path) -> usize {
+    std::fs::read_to_string(out.join("keyframes.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .count()
+}
+
+#[test]
+fn a_moving_camera_that_tracks_well_still_takes_keyframes_and_a_still_one_does_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (camera, more) in [("halfsphere", true), ("static", false)] {
+        let seq = tmp.path().join(camera);
+        simulate(&seq, camera, 150);
+        // The same settings with the moved-camera rule off: ORB-SLAM's keyframes alone.
+        let text = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+        assert!(text.contains("KeyFrame.MovedAfterFrames: 30"), "{text}");
+        let plain_settings = tmp.path().join(format!("{camera}_plain.yaml"));
+        std::fs::write(
+            &plain_settings,
+            text.replace("KeyFrame.MovedAfterFrames: 30", "KeyFrame.MovedAfterFrames: 0"),
+        )
+        .unwrap();
+        let (moved, plain) = (
+            tmp.path().join(format!("{camera}_moved")),
+            tmp.path().join(format!("{camera}_plain")),
+        );
+        let r = run_in(&seq, &moved, &["--sequential", "--no-dense"]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let settings = plain_settings.to_str().unwrap();
+        let r = run_in(&seq, &plain, &["--sequential", "--no-dense", "--settings", settings]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let (n_moved, n_plain) = (keyframe_count(&moved), keyframe_count(&plain));
+        let same = std::fs::read(moved.join("trajectory.txt")).unwrap()
+            == std::fs::read(plain.join("trajectory.txt")).unwrap();
+        if more {
+            // The empty room tracks well all along the half sphere: ORB-SLAM's rule alone takes
+            // few keyframes there (5 of 150 frames), the rule adds some.
+            assert!(
+                n_moved > n_plain,
+                "{camera}: {n_moved} keyframes with the rule, {n_plain} without"
+            );
+            assert!(ate(&seq, &moved) < 0.01, "{camera}: ATE RMSE {} m", ate(&seq, &moved));
+        } else {
+            assert_eq!(n_moved, n_plain, "{camera}");
+            assert!(same, "{camera}: a still camera's trajectory changed with the rule");
+        }
+    }
+}

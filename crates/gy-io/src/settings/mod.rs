@@ -6,13 +6,16 @@
 //!   `Stereo.b`, `Stereo.ThDepth`, `RGBD.DepthMapFactor`;
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
-//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16), `Detector.Workers` and `Detector.ImageSize`. Unknown keys
+//! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16), `Detector.Workers` and `Detector.ImageSize`, and `KeyFrame.MovedAfterFrames`,
+//! `KeyFrame.MovedRotationDeg` and `KeyFrame.MovedTranslation`. Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 mod detector;
+mod keyframes;
 mod reader;
 
 pub use detector::{DetectorPrecision, DetectorSettings, MAX_DETECTOR_IMGSZ};
+pub use keyframes::KeyFrameSettings;
 
 use crate::opencv_yaml::YamlDoc;
 use crate::text::read_text;
@@ -69,6 +72,8 @@ pub struct Settings {
     pub depth_map_factor: f64,
     pub orb: OrbExtractorSettings,
     pub detector: DetectorSettings,
+    /// When a camera that tracks well still takes a keyframe (gyslam's `KeyFrame.*` keys).
+    pub keyframes: KeyFrameSettings,
 }
 
 impl Settings {
@@ -163,6 +168,7 @@ impl Settings {
         };
         let rgb = r.f64("Camera.RGB")? != Some(0.0);
         let detector = r.detector()?;
+        let keyframes = r.keyframes()?;
         Ok(Settings {
             format,
             camera,
@@ -173,6 +179,7 @@ impl Settings {
             depth_map_factor,
             orb,
             detector,
+            keyframes,
         })
     }
 
@@ -255,6 +262,7 @@ impl Settings {
             depth_map_factor,
             orb: OrbExtractorSettings::default(),
             detector: DetectorSettings::default(),
+            keyframes: KeyFrameSettings::default(),
         })
     }
 
@@ -312,6 +320,7 @@ impl Settings {
             o.min_th_fast
         );
         self.detector.write_yaml(&mut s);
+        self.keyframes.write_yaml(&mut s);
         s
     }
 }

@@ -11,7 +11,8 @@ use anyhow::{Context, Result};
 use gy_io::{SequenceOptions, Settings, Trajectory, TumSequence};
 use gy_orb::{Features, GrayImage, OrbExtractor, OrbParams};
 use gy_slam::{
-    DepthView, Frame, FramePoses, LocalMappingOptions, MotionCheckParams, Rig, TrackState, Tracker, TrackingParams,
+    DepthView, Frame, FramePoses, LocalMappingOptions, MotionCheckParams, MovedKeyFrameRule, Rig, TrackState, Tracker,
+    TrackingParams,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -376,6 +377,12 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     // to count those on moving objects after the run.
     let know_moving = super::moving_inliers::is_simulated(&sequence.root);
     params.report_inlier_pixels = know_moving;
+    let keyframes = &settings.keyframes;
+    params.moved_keyframe = keyframes.moved_rule_on().then(|| MovedKeyFrameRule {
+        after_frames: keyframes.moved_after_frames as u64,
+        rotation: keyframes.moved_rotation_deg.to_radians(),
+        translation: keyframes.moved_translation,
+    });
     let mut tracker = Tracker::new(rig, params, options, !args.sequential);
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
