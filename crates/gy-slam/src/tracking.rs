@@ -538,7 +538,7 @@ impl Tracker {
     }
 
     /// ORB-SLAM3's `NeedNewKeyFrame` for RGB-D (local mapping is always idle when it runs in
-    /// the tracking thread).
+    /// the tracking thread), then, where it says no, the moved-camera rule if it is set.
     fn need_new_keyframe(&self, map: &Map, frame: &Frame) -> bool {
         let keyframes = map.keyframe_count();
         let max_frames = self.params.fps.round() as u64;
