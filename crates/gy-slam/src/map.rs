@@ -198,6 +198,12 @@ impl Map {
         self.live_points
     }
 
+    /// Points this map ever made (by keyframes and by triangulation), the culled and fused
+    /// ones included: ids are never reused.
+    pub fn points_created(&self) -> usize {
+        self.points.len()
+    }
+
     pub fn keyframes(&self) -> impl Iterator<Item = &KeyFrame> {
         self.keyframes.iter().flatten()
     }

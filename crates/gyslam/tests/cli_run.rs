@@ -88,6 +88,16 @@ fn a_static_sequence_is_tracked_to_under_a_centimetre() {
     for key in ["keyframes", "map_points", "wall_s"] {
         assert!(s[key].as_f64().unwrap() > 0.0, "{key}: {s}");
     }
+    let (live, created) = (
+        s["map_points"].as_u64().unwrap(),
+        s["map_points_created"].as_u64().unwrap(),
+    );
+    // Every culled point was made and is no longer live (fused ones are gone too).
+    let culled = s["local_mapping"]["culled_points"].as_u64().unwrap();
+    assert!(
+        created >= live + culled,
+        "{created} created, {live} live, {culled} culled: {s}"
+    );
     for key in ["orb", "track", "total"] {
         assert!(
             s["ms_per_frame"][key].as_f64().unwrap() > 0.0,

@@ -282,6 +282,9 @@ pub struct Stats {
     pub maps: usize,
     keyframes: usize,
     map_points: usize,
+    /// Points the last map ever made, culled and fused ones included (with `map_points`
+    /// and `local_mapping.culled_points`: how much of what was made survived).
+    map_points_created: usize,
     local_mapping: LocalMappingStats,
     pub ms_per_frame: MsPerFrame,
     wall_s: f64,
@@ -569,6 +572,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         maps: tracker.maps,
         keyframes: map.keyframe_count(),
         map_points: map.point_count(),
+        map_points_created: map.points_created(),
         local_mapping: LocalMappingStats {
             keyframes: mapping.keyframes_processed,
             triangulated: mapping.triangulated,
