@@ -546,10 +546,8 @@ impl Tracker {
             return false;
         }
         let min_observations = if keyframes <= 2 { 2 } else { 3 };
-        let reference_matches = self
-            .reference
-            .and_then(|k| map.keyframe(k))
-            .map_or(0, |kf| kf.tracked_points(map, min_observations));
+        let reference = self.reference.and_then(|k| map.keyframe(k));
+        let reference_matches = reference.map_or(0, |kf| kf.tracked_points(map, min_observations));
         let (mut tracked_close, mut untracked_close) = (0, 0);
         for i in 0..frame.len() {
             if frame.is_close(i, &self.rig) {
@@ -577,14 +575,11 @@ impl Tracker {
         let Some(rule) = self.params.moved_keyframe else {
             return false;
         };
-        let moved = || {
-            let reference = self.reference.and_then(|k| map.keyframe(k)).map(|kf| kf.pose);
-            match (frame.pose, reference) {
-                (Some(pose), Some(reference)) => rule.moved(&pose, &reference),
-                _ => false,
-            }
+        let moved = match (frame.pose, reference) {
+            (Some(pose), Some(kf)) => rule.moved(&pose, &kf.pose),
+            _ => false,
         };
-        since >= rule.after_frames && self.inliers > 15 && mapping_free && moved()
+        since >= rule.after_frames && self.inliers > 15 && mapping_free && moved
     }
 
     /// A keyframe from the frame: its matches become observations, and its closest keypoints

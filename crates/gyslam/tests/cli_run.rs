@@ -669,8 +669,6 @@ fn a_moving_camera_that_tracks_well_still_takes_keyframes_and_a_still_one_does_n
         let r = run_in(&seq, &plain, &["--sequential", "--no-dense", "--settings", settings]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let (n_moved, n_plain) = (keyframe_count(&moved), keyframe_count(&plain));
-        let same = std::fs::read(moved.join("trajectory.txt")).unwrap()
-            == std::fs::read(plain.join("trajectory.txt")).unwrap();
         if more {
             // The empty room tracks well all along the half sphere: ORB-SLAM's rule alone takes
             // few keyframes there (5 of 150 frames), the rule adds some.
@@ -681,6 +679,8 @@ fn a_moving_camera_that_tracks_well_still_takes_keyframes_and_a_still_one_does_n
             assert!(ate(&seq, &moved) < 0.01, "{camera}: ATE RMSE {} m", ate(&seq, &moved));
         } else {
             assert_eq!(n_moved, n_plain, "{camera}");
+            let same = std::fs::read(moved.join("trajectory.txt")).unwrap()
+                == std::fs::read(plain.join("trajectory.txt")).unwrap();
             assert!(same, "{camera}: a still camera's trajectory changed with the rule");
         }
     }
