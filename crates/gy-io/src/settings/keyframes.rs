@@ -2,7 +2,7 @@
 //! keyframe. ORB-SLAM ignores them, so a settings file with them still runs there.
 //!
 //! ORB-SLAM takes a keyframe only when the frame tracks fewer than 75% of its reference
-//! keyframe's points (or too few close points). A camera that sweeps slowly through a
+//! keyframe's points (40% while the map has one keyframe) or too few close points. A camera that sweeps slowly through a
 //! well-mapped room keeps tracking well, so it can go hundreds of frames on one keyframe: the
 //! map gets no new points and local bundle adjustment nothing new to correct, and the slow
 //! drift that follows dominates the error (docs/BENCHMARKS.md, "a keyframe when the camera
