@@ -19,6 +19,10 @@ use crate::optimize::{optimize_pose, PoseObservation};
 use crate::rig::Rig;
 use crate::search::{predict_in_view, search_from_last_frame, search_keyframe, search_local_points};
 
+/// The turn from its reference keyframe after which a keyframe that has not travelled makes
+/// far points (see [`TrackingParams::far_points_on_turn`]): the moved-camera rule's default turn.
+const FAR_POINTS_MIN_TURN_DEG: f64 = 2.0;
+
 /// Tunables with ORB-SLAM3's values for RGB-D.
 #[derive(Debug, Clone)]
 pub struct TrackingParams {
@@ -42,6 +46,12 @@ pub struct TrackingParams {
     pub report_inlier_pixels: bool,
     /// The moved-camera keyframe rule (beyond ORB-SLAM); `None`: ORB-SLAM's rule alone.
     pub moved_keyframe: Option<MovedKeyFrameRule>,
+    /// A keyframe taken after the camera turned on the spot makes map points for unmatched
+    /// keypoints at every depth, as the first keyframe does (beyond ORB-SLAM, whose later
+    /// keyframes stop at `ThDepth` once they have 100 points, leaving far points to
+    /// triangulation, which a camera that does not travel never gets); `false`: ORB-SLAM's
+    /// rule for every keyframe.
+    pub far_points_on_turn: bool,
 }
 
 /// A camera that tracks well still takes a keyframe `after_frames` frames after the last one
@@ -77,6 +87,7 @@ impl TrackingParams {
             motion_check: None,
             report_inlier_pixels: false,
             moved_keyframe: None,
+            far_points_on_turn: false,
         }
     }
 }
@@ -585,6 +596,27 @@ impl Tracker {
     /// A keyframe from the frame: its matches become observations, and its closest keypoints
     /// with depth but no point become new points, until 100 points and past the close/far
     /// threshold (ORB-SLAM's `CreateNewKeyFrame` for RGB-D).
+    /// Whether a keyframe at `pose` has turned from its reference keyframe without travelling
+    /// a baseline from any local keyframe. Local mapping triangulates only between keyframes a
+    /// baseline apart, so such a keyframe gets no new far points from it: what it sees beyond
+    /// `ThDepth` for the first time reaches the map only if the keyframe makes those points
+    /// from depth. A still camera has not turned and sees nothing new, so it keeps ORB-SLAM's
+    /// rule (on walking static, far points made by a still camera's keyframes were mostly
+    /// walkers', and plain SLAM got 4x worse: docs/BENCHMARKS.md).
+    fn turned_on_the_spot(&self, map: &Map, pose: &Se3) -> bool {
+        let centre = pose.inverse().translation.vector;
+        let baseline = self.rig.bf / self.rig.camera.fx;
+        let within_baseline = |k: &KeyFrameId| {
+            map.keyframe(*k)
+                .is_none_or(|kf| (kf.camera_centre() - centre).norm() < baseline)
+        };
+        let turned = self
+            .reference
+            .and_then(|r| map.keyframe(r))
+            .is_some_and(|kf| (pose * kf.pose.inverse()).rotation.angle() > FAR_POINTS_MIN_TURN_DEG.to_radians());
+        turned && self.local_keyframes.iter().all(within_baseline)
+    }
+
     fn create_keyframe(&mut self, map: &mut Map, frame: &mut Frame) -> KeyFrameId {
         let pose = frame.pose.expect("tracked");
         let id = map.next_keyframe_id();
@@ -599,6 +631,7 @@ impl Tracker {
         let mut by_depth: Vec<usize> = (0..frame.len()).filter(|&i| frame.depth[i] > 0.0).collect();
         by_depth.sort_by(|&a, &b| frame.depth[a].total_cmp(&frame.depth[b]).then(a.cmp(&b)));
         let mut points = 0;
+        let far_points = self.params.far_points_on_turn && self.turned_on_the_spot(map, &pose);
         for i in by_depth {
             if frame.moved[i] {
                 continue;
@@ -612,7 +645,7 @@ impl Tracker {
                 }
             }
             points += 1;
-            if frame.depth[i] as f64 > self.rig.th_depth && points > 100 {
+            if !far_points && frame.depth[i] as f64 > self.rig.th_depth && points > 100 {
                 break;
             }
         }

@@ -685,3 +685,53 @@ fn a_moving_camera_that_tracks_well_still_takes_keyframes_and_a_still_one_does_n
         }
     }
 }
+
+#[test]
+fn keyframes_map_the_far_wall_a_camera_turning_on_the_spot_sees_only_later() {
+    // A camera turning on the spot in the empty room: the far wall (about 4 m, beyond ThDepth's
+    // 3 m) enters the view as it turns, with no baseline to triangulate it. ORB-SLAM's rule
+    // (`KeyFrame.FarPointsOnTurn: 0`) leaves it to the first keyframe; with the key on, the
+    // keyframes of the turn map what they see.
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("rpy");
+    simulate(&seq, "rpy", 120);
+    let text = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+    assert!(text.contains("KeyFrame.FarPointsOnTurn: 1"), "{text}");
+    let close_only = tmp.path().join("close_only.yaml");
+    std::fs::write(
+        &close_only,
+        text.replace("KeyFrame.FarPointsOnTurn: 1", "KeyFrame.FarPointsOnTurn: 0"),
+    )
+    .unwrap();
+    let (far, close) = (tmp.path().join("far"), tmp.path().join("close"));
+    let r = run_in(&seq, &far, &["--sequential", "--no-dense"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let settings = close_only.to_str().unwrap();
+    let r = run_in(&seq, &close, &["--sequential", "--no-dense", "--settings", settings]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (s_far, s_close) = (stats(&far), stats(&close));
+    let created = |s: &serde_json::Value| s["map_points_created"].as_u64().unwrap();
+    let live = |s: &serde_json::Value| s["map_points"].as_u64().unwrap();
+    assert!(
+        created(&s_far) > created(&s_close) + 200 && live(&s_far) > live(&s_close),
+        "far points: {s_far}\nclose only: {s_close}"
+    );
+    // A rotation on the spot does not fix an SE(3) alignment: align the first poses.
+    for out in [&far, &close] {
+        let gt = seq.join("groundtruth.txt");
+        let traj = out.join("trajectory.txt");
+        let e = gyslam(&[
+            "eval",
+            "ape",
+            gt.to_str().unwrap(),
+            traj.to_str().unwrap(),
+            "--align-origin",
+            "--json",
+        ]);
+        assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+        let rmse = serde_json::from_slice::<serde_json::Value>(&e.stdout).unwrap()["rmse"]
+            .as_f64()
+            .unwrap();
+        assert!(rmse < 0.01, "{}: ATE RMSE {rmse} m", out.display());
+    }
+}

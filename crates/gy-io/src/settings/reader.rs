@@ -93,6 +93,15 @@ impl Reader<'_> {
         ))
     }
 
+    /// A switch written as 1 (on) or 0 (off).
+    pub(super) fn flag(&self, key: &str, value: u32) -> Result<bool> {
+        match value {
+            0 => Ok(false),
+            1 => Ok(true),
+            _ => Err(self.bad_value(key, format!("`{key}` must be 0 or 1, found {value}"))),
+        }
+    }
+
     pub(super) fn positive(&self, key: &str, value: f64) -> Result<f64> {
         if value > 0.0 {
             return Ok(value);

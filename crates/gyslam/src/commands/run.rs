@@ -386,6 +386,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         rotation: keyframes.moved_rotation_deg.to_radians(),
         translation: keyframes.moved_translation,
     });
+    params.far_points_on_turn = keyframes.far_points_on_turn;
     let mut tracker = Tracker::new(rig, params, options, !args.sequential);
     let mut poses = FramePoses::default();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
