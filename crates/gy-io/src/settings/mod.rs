@@ -7,7 +7,7 @@
 //!
 //! both with `ORBextractor.nFeatures/scaleFactor/nLevels/iniThFAST/minThFAST`, and gyslam's own
 //! optional `Detector.DynamicClasses` (e.g. `[0, 1]`), `Detector.ConfThreshold`, `Detector.TimeoutMs`, `Detector.Precision` (auto, fp32 or bf16), `Detector.Workers` and `Detector.ImageSize`, and `KeyFrame.MovedAfterFrames`,
-//! `KeyFrame.MovedRotationDeg` and `KeyFrame.MovedTranslation`. Unknown keys
+//! `KeyFrame.MovedRotationDeg`, `KeyFrame.MovedTranslation` and `KeyFrame.FarPointsOnTurn`. Unknown keys
 //! are ignored (viewer settings, IMU, ...). Missing required keys are named in the error.
 
 mod detector;
