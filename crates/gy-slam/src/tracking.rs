@@ -593,9 +593,6 @@ impl Tracker {
         since >= rule.after_frames && self.inliers > 15 && mapping_free && moved
     }
 
-    /// A keyframe from the frame: its matches become observations, and its closest keypoints
-    /// with depth but no point become new points, until 100 points and past the close/far
-    /// threshold (ORB-SLAM's `CreateNewKeyFrame` for RGB-D).
     /// Whether a keyframe at `pose` has turned from its reference keyframe without travelling
     /// a baseline from any local keyframe. Local mapping triangulates only between keyframes a
     /// baseline apart, so such a keyframe gets no new far points from it: what it sees beyond
@@ -617,6 +614,10 @@ impl Tracker {
         turned && self.local_keyframes.iter().all(within_baseline)
     }
 
+    /// A keyframe from the frame: its matches become observations, and its closest keypoints
+    /// with depth but no point become new points, until 100 points and past the close/far
+    /// threshold (ORB-SLAM's `CreateNewKeyFrame` for RGB-D); after a turn on the spot (with
+    /// `far_points_on_turn`), every such keypoint at any depth.
     fn create_keyframe(&mut self, map: &mut Map, frame: &mut Frame) -> KeyFrameId {
         let pose = frame.pose.expect("tracked");
         let id = map.next_keyframe_id();
