@@ -57,12 +57,17 @@ fn ate(seq: &Path, out: &Path) -> f64 {
 
 /// `gyslam eval ape REFERENCE OUT/trajectory.txt -a --json`.
 fn ape_json(reference: &Path, out: &Path) -> serde_json::Value {
+    ape_json_aligned(reference, out, "-a")
+}
+
+/// `gyslam eval ape REFERENCE OUT/trajectory.txt ALIGNMENT --json`.
+fn ape_json_aligned(reference: &Path, out: &Path, alignment: &str) -> serde_json::Value {
     let e = gyslam(&[
         "eval",
         "ape",
         reference.to_str().unwrap(),
         out.join("trajectory.txt").to_str().unwrap(),
-        "-a",
+        alignment,
         "--json",
     ]);
     assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
@@ -718,18 +723,7 @@ fn keyframes_map_the_far_wall_a_camera_turning_on_the_spot_sees_only_later() {
     );
     // A rotation on the spot does not fix an SE(3) alignment: align the first poses.
     for out in [&far, &close] {
-        let gt = seq.join("groundtruth.txt");
-        let traj = out.join("trajectory.txt");
-        let e = gyslam(&[
-            "eval",
-            "ape",
-            gt.to_str().unwrap(),
-            traj.to_str().unwrap(),
-            "--align-origin",
-            "--json",
-        ]);
-        assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-        let rmse = serde_json::from_slice::<serde_json::Value>(&e.stdout).unwrap()["rmse"]
+        let rmse = ape_json_aligned(&seq.join("groundtruth.txt"), out, "--align-origin")["rmse"]
             .as_f64()
             .unwrap();
         assert!(rmse < 0.01, "{}: ATE RMSE {rmse} m", out.display());
