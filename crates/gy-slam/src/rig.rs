@@ -34,6 +34,12 @@ impl Rig {
         }
     }
 
+    /// The virtual stereo baseline in metres (`bf / fx`, ORB-SLAM's `mb`): the least camera
+    /// travel that counts as motion along the axis, and between keyframes worth triangulating.
+    pub fn baseline(&self) -> f64 {
+        self.bf / self.camera.fx
+    }
+
     pub fn levels(&self) -> usize {
         self.scale_factors.len()
     }

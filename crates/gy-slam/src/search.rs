@@ -65,7 +65,7 @@ pub fn search_from_last_frame(frame: &mut Frame, last: &Frame, pose: &Se3, th: f
     // the optical axis changes the scale at which points are seen.
     let centre = pose.inverse().translation.vector;
     let in_last = last_pose.transform_point(&centre.into()).coords;
-    let baseline = rig.bf / rig.camera.fx;
+    let baseline = rig.baseline();
     let forward = in_last.z > baseline;
     let backward = -in_last.z > baseline;
     let max_level = rig.levels() - 1;

@@ -602,7 +602,7 @@ impl Tracker {
     /// walkers', and plain SLAM got 4x worse: docs/BENCHMARKS.md).
     fn turned_on_the_spot(&self, map: &Map, pose: &Se3) -> bool {
         let centre = pose.inverse().translation.vector;
-        let baseline = self.rig.bf / self.rig.camera.fx;
+        let baseline = self.rig.baseline();
         let within_baseline = |k: &KeyFrameId| {
             map.keyframe(*k)
                 .is_none_or(|kf| (kf.camera_centre() - centre).norm() < baseline)

@@ -141,7 +141,7 @@ fn place(kf1: &KeyFrame, i: usize, kf2: &KeyFrame, j: usize, rig: &Rig) -> Optio
         r / r.norm()
     };
     let cos_rays = ray(kf1, i).dot(&ray(kf2, j));
-    let baseline = rig.bf / rig.camera.fx;
+    let baseline = rig.baseline();
     let stereo_cos =
         |kf: &KeyFrame, k: usize| (kf.depth[k] > 0.0).then(|| (2.0 * (baseline / 2.0).atan2(kf.depth[k] as f64)).cos());
     let (s1, s2) = (stereo_cos(kf1, i), stereo_cos(kf2, j));
@@ -193,7 +193,7 @@ pub fn create_new_points(map: &mut Map, current: KeyFrameId, rig: &Rig) -> Vec<M
         return Vec::new();
     };
     let neighbours: Vec<KeyFrameId> = kf.best_covisible(NEIGHBOURS).collect();
-    let baseline = rig.bf / rig.camera.fx;
+    let baseline = rig.baseline();
     let mut created = Vec::new();
     for n in neighbours {
         let (Some(kf1), Some(kf2)) = (map.keyframe(current), map.keyframe(n)) else {
