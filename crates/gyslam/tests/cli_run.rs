@@ -1,6 +1,6 @@
 //! The `gyslam run` contract: outputs, accuracy on a static simulator sequence, bad input.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn gyslam(args: &[&str]) -> Output {
@@ -649,6 +649,25 @@ fn keyframe_count(out: &Path) -> usize {
         .count()
 }
 
+/// Runs `seq` (`--sequential --no-dense`) with the settings it was written with, and again
+/// with its settings line `from` (which must be there) replaced by `to`; returns the two output
+/// folders, beside `seq`: as written, then changed.
+fn run_with_setting_changed(seq: &Path, from: &str, to: &str) -> (PathBuf, PathBuf) {
+    let text = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
+    assert!(text.contains(from), "{text}");
+    let name = seq.file_name().unwrap().to_str().unwrap();
+    let beside = |suffix: &str| seq.with_file_name(format!("{name}_{suffix}"));
+    let changed_settings = beside("changed.yaml");
+    std::fs::write(&changed_settings, text.replace(from, to)).unwrap();
+    let (as_written, changed) = (beside("as_written"), beside("changed"));
+    let r = run_in(seq, &as_written, &["--sequential", "--no-dense"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let settings = changed_settings.to_str().unwrap();
+    let r = run_in(seq, &changed, &["--sequential", "--no-dense", "--settings", settings]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    (as_written, changed)
+}
+
 #[test]
 fn a_moving_camera_that_tracks_well_still_takes_keyframes_and_a_still_one_does_not() {
     let tmp = tempfile::tempdir().unwrap();
@@ -656,23 +675,8 @@ fn a_moving_camera_that_tracks_well_still_takes_keyframes_and_a_still_one_does_n
         let seq = tmp.path().join(camera);
         simulate(&seq, camera, 150);
         // The same settings with the moved-camera rule off: ORB-SLAM's keyframes alone.
-        let text = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
-        assert!(text.contains("KeyFrame.MovedAfterFrames: 30"), "{text}");
-        let plain_settings = tmp.path().join(format!("{camera}_plain.yaml"));
-        std::fs::write(
-            &plain_settings,
-            text.replace("KeyFrame.MovedAfterFrames: 30", "KeyFrame.MovedAfterFrames: 0"),
-        )
-        .unwrap();
-        let (moved, plain) = (
-            tmp.path().join(format!("{camera}_moved")),
-            tmp.path().join(format!("{camera}_plain")),
-        );
-        let r = run_in(&seq, &moved, &["--sequential", "--no-dense"]);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        let settings = plain_settings.to_str().unwrap();
-        let r = run_in(&seq, &plain, &["--sequential", "--no-dense", "--settings", settings]);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let (moved, plain) =
+            run_with_setting_changed(&seq, "KeyFrame.MovedAfterFrames: 30", "KeyFrame.MovedAfterFrames: 0");
         let (n_moved, n_plain) = (keyframe_count(&moved), keyframe_count(&plain));
         if more {
             // The empty room tracks well all along the half sphere: ORB-SLAM's rule alone takes
@@ -700,20 +704,7 @@ fn keyframes_map_the_far_wall_a_camera_turning_on_the_spot_sees_only_later() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = tmp.path().join("rpy");
     simulate(&seq, "rpy", 120);
-    let text = std::fs::read_to_string(seq.join("settings.yaml")).unwrap();
-    assert!(text.contains("KeyFrame.FarPointsOnTurn: 1"), "{text}");
-    let close_only = tmp.path().join("close_only.yaml");
-    std::fs::write(
-        &close_only,
-        text.replace("KeyFrame.FarPointsOnTurn: 1", "KeyFrame.FarPointsOnTurn: 0"),
-    )
-    .unwrap();
-    let (far, close) = (tmp.path().join("far"), tmp.path().join("close"));
-    let r = run_in(&seq, &far, &["--sequential", "--no-dense"]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let settings = close_only.to_str().unwrap();
-    let r = run_in(&seq, &close, &["--sequential", "--no-dense", "--settings", settings]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (far, close) = run_with_setting_changed(&seq, "KeyFrame.FarPointsOnTurn: 1", "KeyFrame.FarPointsOnTurn: 0");
     let (s_far, s_close) = (stats(&far), stats(&close));
     let created = |s: &serde_json::Value| s["map_points_created"].as_u64().unwrap();
     let live = |s: &serde_json::Value| s["map_points"].as_u64().unwrap();
