@@ -46,6 +46,7 @@ fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError
         width,
         height,
         motion_blur: false,
+        depth_model: crate::DepthModel::Gaussian,
     };
     let mut w = World::new(cfg)?;
     // Robots with and without cargo in every world, so all classes appear everywhere.

@@ -22,6 +22,7 @@ pub mod sequence;
 pub mod texture;
 
 pub use dataset::{write_detection_dataset, DatasetSpec, DEFAULT_WORLDS};
+pub use sensor::DepthModel;
 pub use sequence::{write_sequence, AgentsKind, CameraKind, SceneKind, SimConfig};
 
 /// YOLO class ids of the benchmark (and of the GY detector).

@@ -6,7 +6,7 @@ use crate::camera_motion::{look_at, Motion, PathLoop};
 use crate::mesh::Mesh;
 use crate::render::render;
 use crate::scene::Scene;
-use crate::sensor::{colour_noise, depth_to_raw, DEPTH_FACTOR};
+use crate::sensor::{colour_noise, depth_to_raw, DepthModel, DEPTH_FACTOR};
 use crate::texture::{ClothPattern, TextureKind};
 use crate::{SimError, CLASS_PACKAGE, CLASS_PERSON, CLASS_ROBOT};
 use gy_geom::{Distortion, PinholeCamera, Vec3};
@@ -56,6 +56,8 @@ pub struct SimConfig {
     pub height: u32,
     /// Average three renderings over half the frame interval (the shutter time).
     pub motion_blur: bool,
+    /// How exact depth becomes the sensor's reading.
+    pub depth_model: DepthModel,
 }
 
 impl Default for SimConfig {
@@ -70,6 +72,7 @@ impl Default for SimConfig {
             width: 640,
             height: 480,
             motion_blur: false,
+            depth_model: DepthModel::Gaussian,
         }
     }
 }
@@ -388,7 +391,7 @@ impl World {
                 *c = ((x as u16 + 2 * *c as u16 + y as u16 + 2) / 4) as u8;
             }
         }
-        Self::with_sensor_noise(r, noise_seed)
+        self.with_sensor_noise(r, noise_seed)
     }
 
     fn render_clean(&self, t: f64, pose: &gy_geom::Se3, exposure: f32) -> crate::render::Rendered {
@@ -404,9 +407,16 @@ impl World {
         )
     }
 
-    fn with_sensor_noise(r: crate::render::Rendered, noise_seed: u64) -> FrameData {
+    fn with_sensor_noise(&self, r: crate::render::Rendered, noise_seed: u64) -> FrameData {
         let mut rng = ChaCha8Rng::seed_from_u64(noise_seed);
-        let depth = depth_to_raw(&r.depth, &r.cos_view, r.width, r.height, &mut rng);
+        let depth = depth_to_raw(
+            &r.depth,
+            &r.cos_view,
+            r.width,
+            r.height,
+            self.config.depth_model,
+            &mut rng,
+        );
         let mut rgb = r.rgb;
         colour_noise(&mut rgb, 2.0, &mut rng);
         FrameData {
@@ -421,7 +431,7 @@ impl World {
     /// Render the world at time `t` from camera pose `pose`, with an exposure gain and the seed
     /// of the sensor noise.
     pub fn render_at(&self, t: f64, pose: &gy_geom::Se3, exposure: f32, noise_seed: u64) -> FrameData {
-        Self::with_sensor_noise(self.render_clean(t, pose, exposure), noise_seed)
+        self.with_sensor_noise(self.render_clean(t, pose, exposure), noise_seed)
     }
 }
 
@@ -543,9 +553,24 @@ pub fn write_sequence(
             Ok(())
         })?;
 
+    // The options left at their defaults are not written, so that the suite's headers stay
+    // as they were before those options existed.
     let what = format!(
-        "gyslam sim --scene {:?} --camera {:?} --agents {:?} --seed {} --frames {} --fps {} --size {}x{}",
-        config.scene, config.camera, config.agents, config.seed, config.frames, config.fps, config.width, config.height
+        "gyslam sim --scene {:?} --camera {:?} --agents {:?} --seed {} --frames {} --fps {} --size {}x{}{}{}",
+        config.scene,
+        config.camera,
+        config.agents,
+        config.seed,
+        config.frames,
+        config.fps,
+        config.width,
+        config.height,
+        if config.motion_blur { " --motion-blur" } else { "" },
+        if config.depth_model == DepthModel::Kinect {
+            " --depth-model kinect"
+        } else {
+            ""
+        },
     );
     let (mut rgb_txt, mut depth_txt, mut assoc) = (
         format!("# color images\n# file: '{what}'\n# timestamp filename\n"),
@@ -690,6 +715,7 @@ mod tests {
                 width: 64,
                 height: 48,
                 motion_blur: false,
+                depth_model: DepthModel::Gaussian,
             })
             .unwrap();
             for p in &world.people {

@@ -19,6 +19,7 @@ fn config(scene: SceneKind, camera: CameraKind, agents: AgentsKind, seed: u64) -
         width: 320,
         height: 240,
         motion_blur: false,
+        depth_model: gy_sim::DepthModel::Gaussian,
     }
 }
 

@@ -128,6 +128,16 @@ pub enum AgentsArg {
     Walking,
 }
 
+/// How the simulated sensor measures depth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DepthModelArg {
+    /// Gaussian noise in depth, 1.5 mm x z^2 (the suite's model).
+    Gaussian,
+    /// As a Kinect v1: depth from a disparity quantised to 1/8 pixel (steps of 7 cm at 5 m), with
+    /// the same noise at 1 m, half of it correlated over 8-pixel patches.
+    Kinect,
+}
+
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct SimArgs {
@@ -166,6 +176,9 @@ pub struct SimSequenceArgs {
     /// Motion blur: colour averaged over a shutter of half the frame interval.
     #[arg(long)]
     pub motion_blur: bool,
+    /// How the sensor measures depth.
+    #[arg(long, value_enum, default_value = "gaussian")]
+    pub depth_model: DepthModelArg,
 }
 
 #[derive(Debug, Subcommand)]
@@ -179,6 +192,9 @@ pub enum SimCommand {
         frames: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// How the sensor measures depth, in every sequence.
+        #[arg(long, value_enum, default_value = "gaussian")]
+        depth_model: DepthModelArg,
     },
     /// A YOLO dataset of person / robot / package (images/, labels/, data.yaml).
     DetectionDataset {

@@ -57,6 +57,60 @@ fn a_sequence_in_tum_layout() {
     assert!(seq.load_frame(3).unwrap().depth.data.iter().any(|&d| d > 0));
 }
 
+/// `--depth-model kinect` changes the depth images only: the same colour images, depth read in
+/// 1/8-pixel disparity steps, and the option recorded in the ground truth's header (from which
+/// bench/empty_twin.py remakes a sequence).
+#[test]
+fn kinect_depth_differs_from_the_default_in_depth_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let make = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "sim", "--camera", "rpy", "--seed", "3", "--frames", "2", "--size", "160x120",
+        ];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        let r = gyslam(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        gy_io::TumSequence::open(&out, gy_io::SequenceOptions::default()).unwrap()
+    };
+    let gaussian = make("gaussian", &[]);
+    let kinect = make("kinect", &["--depth-model", "kinect"]);
+    let header = |seq: &str| std::fs::read_to_string(tmp.path().join(seq).join("groundtruth.txt")).unwrap();
+    assert!(
+        header("kinect").contains("--size 160x120 --depth-model kinect'"),
+        "{}",
+        header("kinect")
+    );
+    assert!(
+        !header("gaussian").contains("--depth-model"),
+        "the default is not written"
+    );
+    // The Kinect v1's f b at 160 columns: 580 / 4 px x 7.5 cm.
+    let fb = 580.0 / 4.0 * 0.075;
+    for i in 0..2 {
+        let (g, k) = (gaussian.load_frame(i).unwrap(), kinect.load_frame(i).unwrap());
+        assert_eq!(g.rgb, k.rgb, "frame {i}: the colour images are the same");
+        let (gd, kd) = (g.depth.to_metres(), k.depth.to_metres());
+        assert_ne!(gd, kd, "frame {i}: the depth differs");
+        let on_step = |z: f32| {
+            let eighths = 8.0 * fb / z as f64;
+            (fb / (eighths.round() / 8.0) - z as f64).abs() < 1.1e-4
+        };
+        let read: Vec<f32> = kd.iter().copied().filter(|&z| z > 0.0).collect();
+        assert!(read.len() > 160 * 120 / 2, "frame {i}: {} readings", read.len());
+        assert!(
+            read.iter().all(|&z| on_step(z)),
+            "frame {i}: Kinect depth off its steps"
+        );
+        let gaussian_on_steps = gd.iter().filter(|&&z| z > 0.0 && on_step(z)).count();
+        assert!(
+            gaussian_on_steps < read.len() / 2,
+            "frame {i}: Gaussian depth is not stepped"
+        );
+    }
+}
+
 /// A dataset written to a relative `--out` names its root absolutely, so `gyslam train` and
 /// yolov5 find it from any working directory.
 #[test]

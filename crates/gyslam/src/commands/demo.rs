@@ -31,6 +31,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         width: 640,
         height: 480,
         motion_blur: false,
+        depth_model: gy_sim::DepthModel::Gaussian,
     };
     super::sim::generate(&cfg, &sequence, &sequence.display().to_string())?;
     println!("running SLAM on it");

@@ -1,6 +1,6 @@
 //! `gyslam sim` and `gyslam sim suite`.
 
-use crate::cli::{AgentsArg, CameraArg, SceneArg, SimArgs, SimCommand, SimSequenceArgs};
+use crate::cli::{AgentsArg, CameraArg, DepthModelArg, SceneArg, SimArgs, SimCommand, SimSequenceArgs};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
 use gy_sim::{write_sequence, AgentsKind, CameraKind, SceneKind, SimConfig};
@@ -10,7 +10,12 @@ use std::time::Instant;
 
 pub fn run(args: SimArgs) -> Result<()> {
     match args.command {
-        Some(SimCommand::Suite { out, frames, seed }) => suite(&out, frames, seed),
+        Some(SimCommand::Suite {
+            out,
+            frames,
+            seed,
+            depth_model: model,
+        }) => suite(&out, frames, seed, depth_model(model)),
         Some(SimCommand::DetectionDataset {
             seed,
             images,
@@ -78,6 +83,7 @@ fn config(a: &SimSequenceArgs) -> Result<SimConfig> {
         width,
         height,
         motion_blur: a.motion_blur,
+        depth_model: depth_model(a.depth_model),
     })
 }
 
@@ -131,8 +137,15 @@ pub(crate) fn generate(cfg: &SimConfig, out: &Path, name: &str) -> Result<()> {
     Ok(())
 }
 
+fn depth_model(arg: DepthModelArg) -> gy_sim::DepthModel {
+    match arg {
+        DepthModelArg::Gaussian => gy_sim::DepthModel::Gaussian,
+        DepthModelArg::Kinect => gy_sim::DepthModel::Kinect,
+    }
+}
+
 /// The benchmark set of issue 3: TUM-like room sequences and plant-factory ones.
-fn suite(out: &Path, frames: usize, seed: u64) -> Result<()> {
+fn suite(out: &Path, frames: usize, seed: u64, depth_model: gy_sim::DepthModel) -> Result<()> {
     use AgentsKind::*;
     use CameraKind::*;
     use SceneKind::*;
@@ -159,6 +172,7 @@ fn suite(out: &Path, frames: usize, seed: u64) -> Result<()> {
             width: 640,
             height: 480,
             motion_blur: false,
+            depth_model,
         };
         generate(&cfg, &out.join(name), name)?;
     }
