@@ -16,11 +16,11 @@ pub const SIGMA_AT_1M: f32 = 0.0015;
 pub const GRAZING_COS: f32 = 0.12;
 
 /// The Kinect v1's infrared focal length (pixels, at 640 columns) and projector-camera
-/// baseline (metres), as Khoshelham & Elberink calibrated them ("Accuracy and Resolution of
-/// Kinect Depth Data for Indoor Mapping Applications", Sensors 2012: 580 px, 7.5 cm).
+/// baseline (metres): about 580 px and 7.5 cm, the values its calibrations find (Konolige &
+/// Mihelich's ROS `kinect_calibration` notes; Khoshelham & Elberink, Sensors 2012).
 pub const KINECT_FOCAL_PX: f32 = 580.0;
 pub const KINECT_BASELINE_M: f32 = 0.075;
-/// The Kinect v1 measures disparity in steps of 1/8 pixel (ibid.).
+/// The Kinect v1 reports disparity in units of 1/8 pixel (ibid.).
 pub const KINECT_DISPARITY_STEPS_PER_PX: f32 = 8.0;
 /// The side (pixels) of the patches over which the Kinect's disparity errors are correlated:
 /// its block matching compares windows of about this size, so neighbours share their error.
