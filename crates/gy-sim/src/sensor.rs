@@ -22,6 +22,9 @@ pub const KINECT_FOCAL_PX: f32 = 580.0;
 pub const KINECT_BASELINE_M: f32 = 0.075;
 /// The Kinect v1 reports disparity in units of 1/8 pixel (ibid.).
 pub const KINECT_DISPARITY_STEPS_PER_PX: f32 = 8.0;
+/// The Kinect v1 reads depth farther than the Gaussian model's 6 m: TUM fr3 frames hold depth
+/// out to about 9.5 m (../shared's has 9.33 m), where its steps are some 25 cm apart.
+pub const KINECT_MAX_DEPTH: f32 = 9.5;
 /// The side (pixels) of the patches over which the Kinect's disparity errors are correlated:
 /// its block matching compares windows of about this size, so neighbours share their error.
 const KINECT_PATCH_PX: usize = 8;
@@ -37,7 +40,8 @@ pub enum DepthModel {
     /// the same size at 1 m as the Gaussian model (so `sigma_z` still grows as 1.5 mm x z^2),
     /// half of its variance independent per pixel and half correlated over 8-pixel patches,
     /// and is quantised to 1/8 pixel before `z = f b / d`. Far depth then comes in steps of
-    /// z^2 / (8 f b): 2.9 mm at 1 m, 2.6 cm at 3 m, 7.2 cm at 5 m.
+    /// z^2 / (8 f b): 2.9 mm at 1 m, 2.6 cm at 3 m, 7.2 cm at 5 m, 26 cm at 9.5 m, the
+    /// farthest it reads ([`KINECT_MAX_DEPTH`]).
     Kinect,
 }
 
@@ -129,6 +133,10 @@ pub fn depth_to_raw(
     // The field draws from its own stream of the generator, so that every other draw, and the
     // colour noise after them, is the same under both models: a Kinect sequence has the
     // Gaussian one's colour images, and differs from it in depth only.
+    let max_depth = match model {
+        DepthModel::Gaussian => MAX_DEPTH,
+        DepthModel::Kinect => KINECT_MAX_DEPTH,
+    };
     let field = (model == DepthModel::Kinect).then(|| {
         let mut own = rng.clone();
         own.set_stream(1);
@@ -138,7 +146,7 @@ pub fn depth_to_raw(
         for x in 0..width {
             let i = y * width + x;
             let z = depth[i];
-            if !(MIN_DEPTH..=MAX_DEPTH).contains(&z) || cos_view[i] < GRAZING_COS {
+            if !(MIN_DEPTH..=max_depth).contains(&z) || cos_view[i] < GRAZING_COS {
                 continue;
             }
             // Depth discontinuities: the sensor loses most pixels along object boundaries.
@@ -225,6 +233,10 @@ mod tests {
             &mut rng,
         );
         assert_eq!(&raw[..3], &[0, 0, 0], "too near, too far, grazing");
+        // The Kinect model reads farther, to 9.5 m (a 640-pixel row: its f b is for that width).
+        let mut read = |z: f32, model| depth_to_raw(&[z; 640], &[1.0; 640], 640, 1, model, &mut rng)[320] > 0;
+        assert!(read(9.0, DepthModel::Kinect) && !read(9.0, DepthModel::Gaussian));
+        assert!(!read(10.0, DepthModel::Kinect) && !read(0.3, DepthModel::Kinect));
     }
 
     /// The readings of a flat wall at depth `z` (metres, no reading dropped), and their

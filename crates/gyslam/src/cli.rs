@@ -134,7 +134,7 @@ pub enum DepthModelArg {
     /// Gaussian noise in depth, 1.5 mm x z^2 (the suite's model).
     Gaussian,
     /// As a Kinect v1: depth from a disparity quantised to 1/8 pixel (steps of 7 cm at 5 m), with
-    /// the same noise at 1 m, half of it correlated over 8-pixel patches.
+    /// the same noise at 1 m, half of it correlated over 8-pixel patches, read out to 9.5 m.
     Kinect,
 }
 
