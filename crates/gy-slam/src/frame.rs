@@ -61,7 +61,7 @@ impl Frame {
             } else {
                 0.0
             };
-            if d.is_finite() && d > 0.0 {
+            if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth {
                 depth_at.push(d);
                 right_u.push(u - (rig.bf / d as f64) as f32);
             } else {
@@ -141,5 +141,40 @@ pub(crate) fn test_keypoint(x: f32, y: f32) -> KeyPoint {
         angle: 0.0,
         response: 1.0,
         size: 31.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::test_rig;
+
+    #[test]
+    fn keypoints_past_the_max_feature_depth_have_no_depth() {
+        let (width, height) = (64, 48);
+        // Left half 3 m away, right half 8 m.
+        let metres: Vec<f32> = (0..width * height)
+            .map(|i| if i % width < 32 { 3.0 } else { 8.0 })
+            .collect();
+        let view = DepthView {
+            width,
+            height,
+            metres: &metres,
+        };
+        let features = || Features {
+            keypoints: vec![test_keypoint(30.0, 20.0), test_keypoint(50.0, 20.0)],
+            descriptors: vec![[0u8; 32]; 2],
+        };
+        let all = Frame::new(0, 0.0, features(), view, &test_rig());
+        assert_eq!(all.depth, vec![3.0, 8.0], "no limit by default");
+        assert!(all.right_u.iter().all(|&r| r > 0.0));
+        let cut = Frame::new(0, 0.0, features(), view, &test_rig().with_max_feature_depth(6.0));
+        assert_eq!(cut.depth[0], 3.0);
+        assert!(
+            cut.depth[1] < 0.0 && cut.right_u[1] < 0.0,
+            "8 m is past the 6-m limit: monocular"
+        );
+        let off = Frame::new(0, 0.0, features(), view, &test_rig().with_max_feature_depth(0.0));
+        assert_eq!(off.depth, all.depth, "0 is no limit");
     }
 }

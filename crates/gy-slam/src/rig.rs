@@ -17,6 +17,9 @@ pub struct Rig {
     /// `scale^(2 level)`: the variance of a keypoint's position at that level, in pixels².
     pub level_sigma2: Vec<f64>,
     pub log_scale_factor: f64,
+    /// Keypoints whose depth reads farther than this (metres) get no depth: infinite unless
+    /// [`Rig::with_max_feature_depth`] sets a limit (`RGBD.MaxFeatureDepth`).
+    pub max_feature_depth: f64,
 }
 
 impl Rig {
@@ -31,7 +34,17 @@ impl Rig {
             scale_factors,
             level_sigma2,
             log_scale_factor: scale_factor.ln(),
+            max_feature_depth: f64::INFINITY,
         }
+    }
+
+    /// Keypoints read farther than `metres` count as having no depth (0: no limit). A
+    /// structured-light sensor's far depth comes in coarse steps (a Kinect v1's are 15-25 cm
+    /// past 6 m); used as a stereo observation and to place map points, it cost a travelling
+    /// camera in the simulator's aisles (docs/BENCHMARKS.md).
+    pub fn with_max_feature_depth(mut self, metres: f64) -> Rig {
+        self.max_feature_depth = if metres > 0.0 { metres } else { f64::INFINITY };
+        self
     }
 
     /// The virtual stereo baseline in metres (`bf / fx`, ORB-SLAM's `mb`): the least camera

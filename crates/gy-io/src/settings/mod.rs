@@ -70,6 +70,10 @@ pub struct Settings {
     pub th_depth: f64,
     /// Raw depth units per metre (`DepthMapFactor` / `RGBD.DepthMapFactor`).
     pub depth_map_factor: f64,
+    /// Keypoints whose depth reads farther than this (metres) are treated as having none
+    /// (gyslam's `RGBD.MaxFeatureDepth`; 0, the default, is no limit, as ORB-SLAM3). A Kinect's
+    /// depth past ~6 m comes in 15-25 cm steps (docs/BENCHMARKS.md).
+    pub max_feature_depth: f64,
     pub orb: OrbExtractorSettings,
     pub detector: DetectorSettings,
     /// When a camera that tracks well still takes a keyframe (gyslam's `KeyFrame.*` keys).
@@ -148,6 +152,17 @@ impl Settings {
         let depth_key = if v1 { "RGBD.DepthMapFactor" } else { "DepthMapFactor" };
         let depth_map_factor = r.positive(depth_key, depth_map_factor)?;
         let th_depth = r.positive(if v1 { "Stereo.ThDepth" } else { "ThDepth" }, th_depth)?;
+        let max_key = "RGBD.MaxFeatureDepth";
+        let max_feature_depth = match r.f64(max_key)? {
+            None => 0.0,
+            Some(m) if m >= 0.0 && m.is_finite() => m,
+            Some(m) => {
+                return Err(r.bad_value(
+                    max_key,
+                    format!("`{max_key}` must be 0 (no limit) or a depth in metres, found {m}"),
+                ))
+            }
+        };
         let defaults = OrbExtractorSettings::default();
         let orb = OrbExtractorSettings {
             n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
@@ -177,6 +192,7 @@ impl Settings {
             bf,
             th_depth,
             depth_map_factor,
+            max_feature_depth,
             orb,
             detector,
             keyframes,
@@ -260,6 +276,7 @@ impl Settings {
             bf,
             th_depth: 40.0,
             depth_map_factor,
+            max_feature_depth: 0.0,
             orb: OrbExtractorSettings::default(),
             detector: DetectorSettings::default(),
             keyframes: KeyFrameSettings::default(),
@@ -345,6 +362,26 @@ mod tests {
 
     pub(super) fn parse(text: &str) -> Result<Settings> {
         Settings::parse(text, Path::new("cam.yaml"))
+    }
+
+    #[test]
+    fn max_feature_depth_is_optional_and_checked() {
+        assert_eq!(
+            parse(ORBSLAM3_TUM3).unwrap().max_feature_depth,
+            0.0,
+            "no limit by default"
+        );
+        let s = parse(&format!("{ORBSLAM3_TUM3}RGBD.MaxFeatureDepth: 6.0\n")).unwrap();
+        assert_eq!(s.max_feature_depth, 6.0);
+        for bad in ["-1.0", "far"] {
+            let e = parse(&format!("{ORBSLAM3_TUM3}RGBD.MaxFeatureDepth: {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("RGBD.MaxFeatureDepth") && e.contains("cam.yaml"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -363,7 +363,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         settings.th_depth,
         settings.orb.scale_factor,
         settings.orb.n_levels as usize,
-    );
+    )
+    .with_max_feature_depth(settings.max_feature_depth);
     let options = LocalMappingOptions {
         bundle_adjust: !args.no_local_ba,
         ..LocalMappingOptions::default()
