@@ -128,15 +128,17 @@ pub fn depth_to_raw(
     rng: &mut ChaCha8Rng,
 ) -> Vec<u16> {
     let mut raw = vec![0u16; depth.len()];
-    // The disparity of depth z is fb / z pixels; the focal length scales with the image.
-    let fb = KINECT_FOCAL_PX * (width as f32 / 640.0) * KINECT_BASELINE_M;
-    // The field draws from its own stream of the generator, so that every other draw, and the
-    // colour noise after them, is the same under both models: a Kinect sequence has the
-    // Gaussian one's colour images, and differs from it in depth only.
     let max_depth = match model {
         DepthModel::Gaussian => MAX_DEPTH,
         DepthModel::Kinect => KINECT_MAX_DEPTH,
     };
+    // The disparity of depth z is fb / z pixels; the focal length scales with the image.
+    let fb = KINECT_FOCAL_PX * (width as f32 / 640.0) * KINECT_BASELINE_M;
+    // sigma_z = z^2 / fb x sigma_d: this sigma_d gives SIGMA_AT_1M x z^2.
+    let sigma_d = SIGMA_AT_1M * fb;
+    // The field draws from its own stream of the generator, so that every other draw, and the
+    // colour noise after them, is the same under both models: a Kinect sequence has the
+    // Gaussian one's colour images, and differs from it in depth only.
     let field = (model == DepthModel::Kinect).then(|| {
         let mut own = rng.clone();
         own.set_stream(1);
@@ -166,8 +168,6 @@ pub fn depth_to_raw(
             let noisy = match &field {
                 None => z + SIGMA_AT_1M * z * z * gaussian(rng),
                 Some(field) => {
-                    // sigma_z = z^2 / fb x sigma_d: this sigma_d gives SIGMA_AT_1M x z^2.
-                    let sigma_d = SIGMA_AT_1M * fb;
                     let noise = std::f32::consts::FRAC_1_SQRT_2 * (gaussian(rng) + field.at(x, y));
                     let d = fb / z + sigma_d * noise;
                     let steps = KINECT_DISPARITY_STEPS_PER_PX;
@@ -251,7 +251,8 @@ mod tests {
 
     #[test]
     fn kinect_depth_comes_in_disparity_steps_with_the_gaussian_models_spread() {
-        let fb = KINECT_FOCAL_PX * (640.0 / 640.0) * KINECT_BASELINE_M;
+        // f b at 640 columns, the walls' width below.
+        let fb = KINECT_FOCAL_PX * KINECT_BASELINE_M;
         for z in [1.0f32, 3.0, 5.0] {
             let vals = wall(z, 640, DepthModel::Kinect, 7);
             // Every reading is fb / (k / 8) for an integer k, up to the 0.2 mm of the raw units.
