@@ -24,6 +24,7 @@ pub mod texture;
 pub use dataset::{write_detection_dataset, DatasetSpec, DEFAULT_WORLDS};
 pub use sensor::DepthModel;
 pub use sequence::{write_sequence, AgentsKind, CameraKind, SceneKind, SimConfig};
+pub use texture::TextureFilter;
 
 /// YOLO class ids of the benchmark (and of the GY detector).
 pub const CLASS_PERSON: u8 = 0;

@@ -7,6 +7,7 @@ use crate::mesh::Mesh;
 use crate::render::render;
 use crate::scene::Scene;
 use crate::sensor::{colour_noise, depth_to_raw, DepthModel, DEPTH_FACTOR};
+use crate::texture::TextureFilter;
 use crate::texture::{ClothPattern, TextureKind};
 use crate::{SimError, CLASS_PACKAGE, CLASS_PERSON, CLASS_ROBOT};
 use gy_geom::{Distortion, PinholeCamera, Vec3};
@@ -58,6 +59,8 @@ pub struct SimConfig {
     pub motion_blur: bool,
     /// How exact depth becomes the sensor's reading.
     pub depth_model: DepthModel,
+    /// How pixels sample the surfaces' textures.
+    pub texture_filter: TextureFilter,
 }
 
 impl Default for SimConfig {
@@ -73,6 +76,7 @@ impl Default for SimConfig {
             height: 480,
             motion_blur: false,
             depth_model: DepthModel::Gaussian,
+            texture_filter: TextureFilter::Bilinear,
         }
     }
 }
@@ -404,6 +408,7 @@ impl World {
             pose,
             &self.camera,
             exposure,
+            self.config.texture_filter,
         )
     }
 
@@ -556,7 +561,7 @@ pub fn write_sequence(
     // The options left at their defaults are not written, so that the suite's headers stay
     // as they were before those options existed.
     let what = format!(
-        "gyslam sim --scene {:?} --camera {:?} --agents {:?} --seed {} --frames {} --fps {} --size {}x{}{}{}",
+        "gyslam sim --scene {:?} --camera {:?} --agents {:?} --seed {} --frames {} --fps {} --size {}x{}{}{}{}",
         config.scene,
         config.camera,
         config.agents,
@@ -568,6 +573,11 @@ pub fn write_sequence(
         if config.motion_blur { " --motion-blur" } else { "" },
         if config.depth_model == DepthModel::Kinect {
             " --depth-model kinect"
+        } else {
+            ""
+        },
+        if config.texture_filter == TextureFilter::Mipmap {
+            " --texture-filter mipmap"
         } else {
             ""
         },
@@ -716,6 +726,7 @@ mod tests {
                 height: 48,
                 motion_blur: false,
                 depth_model: DepthModel::Gaussian,
+                texture_filter: crate::TextureFilter::Bilinear,
             })
             .unwrap();
             for p in &world.people {

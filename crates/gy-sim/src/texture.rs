@@ -5,29 +5,119 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// A tiling RGB texture covering `metres` x `metres` of surface.
+/// How a pixel samples a surface's texture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TextureFilter {
+    /// One bilinear lookup at the pixel's centre (the suites' renderer until 2026-12-24).
+    #[default]
+    Bilinear,
+    /// Trilinear mip-mapping by the pixel's footprint: far and grazing surfaces do not alias.
+    Mipmap,
+}
+
+/// A tiling RGB texture covering `metres` x `metres` of surface, with its mip-map: the same
+/// image box-filtered to half the resolution, again and again down to one texel.
 #[derive(Debug, Clone)]
 pub struct Texture {
     pub size: usize,
     pub metres: f32,
     pub rgb: Vec<[f32; 3]>,
+    /// Level k (k = 1, 2, ...) at `mips[k - 1]`, `size >> k` texels a side.
+    mips: Vec<Vec<[f32; 3]>>,
 }
 
 impl Texture {
+    /// A texture of `size` x `size` texels (a power of two), with its mip-map.
+    pub fn new(size: usize, metres: f32, rgb: Vec<[f32; 3]>) -> Texture {
+        assert!(
+            size.is_power_of_two() && rgb.len() == size * size,
+            "texture is size x size texels"
+        );
+        let mut mips: Vec<Vec<[f32; 3]>> = Vec::new();
+        let mut n = size;
+        while n > 1 {
+            let finer = mips.last().unwrap_or(&rgb);
+            let half = n / 2;
+            let coarser = (0..half * half)
+                .map(|i| {
+                    let (x, y) = (2 * (i % half), 2 * (i / half));
+                    let p = |xx: usize, yy: usize| finer[yy * n + xx];
+                    let (a, b, c, d) = (p(x, y), p(x + 1, y), p(x, y + 1), p(x + 1, y + 1));
+                    std::array::from_fn(|k| 0.25 * (a[k] + b[k] + c[k] + d[k]))
+                })
+                .collect();
+            mips.push(coarser);
+            n = half;
+        }
+        Texture {
+            size,
+            metres,
+            rgb,
+            mips,
+        }
+    }
+
     /// Bilinear, wrapping lookup at surface coordinates `(u, v)` in metres; colours in 0..255.
     #[inline]
     pub fn sample(&self, u: f32, v: f32) -> [f32; 3] {
-        let n = self.size as f32;
-        // Wrap with floor rather than `rem_euclid` (fmod), which dominated the lookup.
-        let (x, y) = (u / self.metres * n, v / self.metres * n);
-        let (x, y) = (x - (x / n).floor() * n, y - (y / n).floor() * n);
-        let (x0, y0) = (x.floor() as usize % self.size, y.floor() as usize % self.size);
-        let (x1, y1) = ((x0 + 1) % self.size, (y0 + 1) % self.size);
-        let (fx, fy) = (x - x.floor(), y - y.floor());
-        let p = |xx: usize, yy: usize| self.rgb[yy * self.size + xx];
-        let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
-        std::array::from_fn(|k| (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy)
+        bilinear(
+            &self.rgb,
+            self.size,
+            u / self.metres * self.size as f32,
+            v / self.metres * self.size as f32,
+        )
     }
+
+    /// Trilinear mip-mapped lookup for a pixel whose footprint on the surface is `footprint`
+    /// metres across: the level whose texels are that size, so that a pixel sees the average
+    /// of the texture under it, as a real lens and pixel integrate it. Plain [`Self::sample`]
+    /// where a pixel covers less than a texel. Without this, a far surface's fine texture
+    /// aliases: what the camera sees there changes with sub-pixel motion of the camera, which
+    /// no real surface does.
+    #[inline]
+    pub fn sample_footprint(&self, u: f32, v: f32, footprint: f32) -> [f32; 3] {
+        let texels = footprint * self.size as f32 / self.metres;
+        if texels <= 1.0 {
+            return self.sample(u, v);
+        }
+        let level = texels.log2().min(self.mips.len() as f32);
+        let fine = level.floor() as usize;
+        let t = level - fine as f32;
+        let at = |k: usize| -> [f32; 3] {
+            if k == 0 {
+                return self.sample(u, v);
+            }
+            let (grid, n) = (&self.mips[k - 1], self.size >> k);
+            // Texel j of level k covers level-0 texels 2^k j .. 2^k (j + 1) - 1, whose
+            // centre lies (2^k - 1) / 2 level-0 texels to the right of theirs: without that
+            // offset the image would shift as a surface moves from one level to the next.
+            let scale = (1usize << k) as f32;
+            let offset = 0.5 * (scale - 1.0);
+            let x = (u / self.metres * self.size as f32 - offset) / scale;
+            let y = (v / self.metres * self.size as f32 - offset) / scale;
+            bilinear(grid, n, x, y)
+        };
+        let a = at(fine);
+        if t <= 0.0 || fine >= self.mips.len() {
+            return a;
+        }
+        let b = at(fine + 1);
+        std::array::from_fn(|k| a[k] * (1.0 - t) + b[k] * t)
+    }
+}
+
+/// Bilinear, wrapping lookup in an `n` x `n` grid at texel coordinates `(x, y)`.
+#[inline]
+fn bilinear(grid: &[[f32; 3]], n: usize, x: f32, y: f32) -> [f32; 3] {
+    let size = n as f32;
+    // Wrap with floor rather than `rem_euclid` (fmod), which dominated the lookup.
+    let (x, y) = (x - (x / size).floor() * size, y - (y / size).floor() * size);
+    let (x0, y0) = (x.floor() as usize % n, y.floor() as usize % n);
+    let (x1, y1) = ((x0 + 1) % n, (y0 + 1) % n);
+    let (fx, fy) = (x - x.floor(), y - y.floor());
+    let p = |xx: usize, yy: usize| grid[yy * n + xx];
+    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
+    std::array::from_fn(|k| (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy)
 }
 
 /// The kinds of surface the scenes use.
@@ -322,7 +412,7 @@ pub fn generate(kind: TextureKind, seed: u64) -> Texture {
             rgb[y * size + x] = c;
         }
     }
-    Texture { size, metres, rgb }
+    Texture::new(size, metres, rgb)
 }
 
 #[cfg(test)]
@@ -390,5 +480,63 @@ mod tests {
         };
         assert!(spread(&generate(TextureKind::BareWhite, 1)) < 4.0);
         assert!(spread(&generate(TextureKind::Poster, 1)) > 100.0);
+    }
+
+    /// A 256-texel texture over 1 m whose red channel is `f(x)` of the texel column.
+    fn columns(f: impl Fn(usize) -> f32) -> Texture {
+        let size = 256;
+        Texture::new(size, 1.0, (0..size * size).map(|i| [f(i % size), 0.0, 0.0]).collect())
+    }
+
+    #[test]
+    fn a_pixel_smaller_than_a_texel_samples_as_before() {
+        let t = generate(TextureKind::Poster, 2);
+        for (u, v) in [(0.1, 0.2), (0.77, 0.31), (-1.3, 4.9)] {
+            assert_eq!(t.sample_footprint(u, v, 0.5 * t.metres / t.size as f32), t.sample(u, v));
+        }
+    }
+
+    #[test]
+    fn mip_levels_keep_a_ramp_where_it_is() {
+        // A linear ramp's box average is its value at the box's centre, so at every level
+        // the lookup must give the same value: a level that shifted its texels (the
+        // (2^k - 1) / 2 offset left out) would move the image as the footprint grows.
+        let t = columns(|x| x as f32);
+        let u = 100.3 / 256.0;
+        for footprint in [2.0f32, 3.0, 8.0, 11.0, 16.0] {
+            let got = t.sample_footprint(u, 0.5, footprint / 256.0)[0];
+            assert!((got - 100.3).abs() < 0.02, "footprint {footprint} texels: {got}");
+        }
+    }
+
+    #[test]
+    fn a_pixel_wider_than_the_pattern_sees_its_average_not_an_alias() {
+        // Bars two texels wide, four to a period: a pixel eight texels across covers two
+        // periods, so wherever it falls it sees half bar, half gap. A bilinear lookup at its
+        // centre sees 0 or 255 depending on the sub-pixel position: the alias a real camera
+        // does not have.
+        let t = columns(|x| if x % 4 < 2 { 255.0 } else { 0.0 });
+        let (mut lo, mut hi) = (f32::MAX, f32::MIN);
+        let (mut alias_lo, mut alias_hi) = (f32::MAX, f32::MIN);
+        for k in 0..64 {
+            let u = (50.0 + k as f32 / 16.0) / 256.0;
+            let m = t.sample_footprint(u, 0.5, 8.0 / 256.0)[0];
+            let b = t.sample(u, 0.5)[0];
+            (lo, hi) = (lo.min(m), hi.max(m));
+            (alias_lo, alias_hi) = (alias_lo.min(b), alias_hi.max(b));
+        }
+        assert!(
+            (lo - 127.5).abs() < 1.0 && (hi - 127.5).abs() < 1.0,
+            "mip-mapped: {lo}..{hi}"
+        );
+        assert!(alias_lo < 1.0 && alias_hi > 254.0, "bilinear: {alias_lo}..{alias_hi}");
+    }
+
+    #[test]
+    fn the_coarsest_level_is_the_texture_mean() {
+        let t = generate(TextureKind::PlantTray, 4);
+        let mean = t.rgb.iter().map(|c| c[1] as f64).sum::<f64>() / t.rgb.len() as f64;
+        let far = t.sample_footprint(0.3, 0.3, 1000.0 * t.metres)[1] as f64;
+        assert!((far - mean).abs() < 0.01, "{far} against {mean}");
     }
 }

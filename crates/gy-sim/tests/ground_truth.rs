@@ -20,6 +20,7 @@ fn config(scene: SceneKind, camera: CameraKind, agents: AgentsKind, seed: u64) -
         height: 240,
         motion_blur: false,
         depth_model: gy_sim::DepthModel::Gaussian,
+        texture_filter: gy_sim::TextureFilter::Bilinear,
     }
 }
 

@@ -138,6 +138,16 @@ pub enum DepthModelArg {
     Kinect,
 }
 
+/// How the simulated camera's pixels sample the surfaces' textures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TextureFilterArg {
+    /// One bilinear lookup at each pixel's centre (the suite's renderer): far surfaces alias.
+    Bilinear,
+    /// Trilinear mip-mapping by each pixel's footprint: a pixel sees the average of the
+    /// texture under it, as a real lens and pixel do, so far surfaces do not alias.
+    Mipmap,
+}
+
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct SimArgs {
@@ -179,6 +189,9 @@ pub struct SimSequenceArgs {
     /// How the sensor measures depth.
     #[arg(long, value_enum, default_value = "gaussian")]
     pub depth_model: DepthModelArg,
+    /// How pixels sample the textures.
+    #[arg(long, value_enum, default_value = "bilinear")]
+    pub texture_filter: TextureFilterArg,
 }
 
 #[derive(Debug, Subcommand)]
@@ -195,6 +208,9 @@ pub enum SimCommand {
         /// How the sensor measures depth, in every sequence.
         #[arg(long, value_enum, default_value = "gaussian")]
         depth_model: DepthModelArg,
+        /// How pixels sample the textures, in every sequence.
+        #[arg(long, value_enum, default_value = "bilinear")]
+        texture_filter: TextureFilterArg,
     },
     /// A YOLO dataset of person / robot / package (images/, labels/, data.yaml).
     DetectionDataset {

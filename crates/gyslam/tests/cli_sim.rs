@@ -111,6 +111,61 @@ fn kinect_depth_differs_from_the_default_in_depth_only() {
     }
 }
 
+/// `--texture-filter mipmap` changes how far surfaces look and nothing else: the depth maps are
+/// byte-identical, and the header records the option (the default is not written).
+#[test]
+fn mipmapped_textures_differ_from_the_default_in_colour_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let make = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "sim",
+            "--scene",
+            "plant-factory",
+            "--camera",
+            "handheld",
+            "--seed",
+            "4",
+            "--frames",
+            "2",
+            "--size",
+            "160x120",
+        ];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        let r = gyslam(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let header = std::fs::read_to_string(out.join("groundtruth.txt")).unwrap();
+        (
+            gy_io::TumSequence::open(&out, gy_io::SequenceOptions::default()).unwrap(),
+            header,
+        )
+    };
+    let (bilinear, plain_header) = make("bilinear", &["--texture-filter", "bilinear"]);
+    let (mipmap, header) = make("mipmap", &["--texture-filter", "mipmap"]);
+    assert!(header.contains("--size 160x120 --texture-filter mipmap'"), "{header}");
+    assert!(!plain_header.contains("--texture-filter"), "the default is not written");
+    for i in 0..2 {
+        let (b, m) = (bilinear.load_frame(i).unwrap(), mipmap.load_frame(i).unwrap());
+        assert_eq!(
+            b.depth.to_metres(),
+            m.depth.to_metres(),
+            "frame {i}: the depth is the same"
+        );
+        let changed = b
+            .rgb
+            .as_raw()
+            .iter()
+            .zip(m.rgb.as_raw())
+            .filter(|(x, y)| x != y)
+            .count();
+        assert!(
+            changed > b.rgb.as_raw().len() / 50,
+            "frame {i}: {changed} colour values changed"
+        );
+    }
+}
+
 /// A dataset written to a relative `--out` names its root absolutely, so `gyslam train` and
 /// yolov5 find it from any working directory.
 #[test]

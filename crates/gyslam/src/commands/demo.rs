@@ -32,6 +32,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         height: 480,
         motion_blur: false,
         depth_model: gy_sim::DepthModel::Gaussian,
+        texture_filter: gy_sim::TextureFilter::Bilinear,
     };
     super::sim::generate(&cfg, &sequence, &sequence.display().to_string())?;
     println!("running SLAM on it");

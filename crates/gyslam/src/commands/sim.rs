@@ -1,6 +1,8 @@
 //! `gyslam sim` and `gyslam sim suite`.
 
-use crate::cli::{AgentsArg, CameraArg, DepthModelArg, SceneArg, SimArgs, SimCommand, SimSequenceArgs};
+use crate::cli::{
+    AgentsArg, CameraArg, DepthModelArg, SceneArg, SimArgs, SimCommand, SimSequenceArgs, TextureFilterArg,
+};
 use crate::exit::BadInput;
 use anyhow::{Context, Result};
 use gy_sim::{write_sequence, AgentsKind, CameraKind, SceneKind, SimConfig};
@@ -15,7 +17,8 @@ pub fn run(args: SimArgs) -> Result<()> {
             frames,
             seed,
             depth_model: model,
-        }) => suite(&out, frames, seed, depth_model(model)),
+            texture_filter: filter,
+        }) => suite(&out, frames, seed, depth_model(model), texture_filter(filter)),
         Some(SimCommand::DetectionDataset {
             seed,
             images,
@@ -84,6 +87,7 @@ fn config(a: &SimSequenceArgs) -> Result<SimConfig> {
         height,
         motion_blur: a.motion_blur,
         depth_model: depth_model(a.depth_model),
+        texture_filter: texture_filter(a.texture_filter),
     })
 }
 
@@ -144,8 +148,21 @@ fn depth_model(arg: DepthModelArg) -> gy_sim::DepthModel {
     }
 }
 
+fn texture_filter(arg: TextureFilterArg) -> gy_sim::TextureFilter {
+    match arg {
+        TextureFilterArg::Bilinear => gy_sim::TextureFilter::Bilinear,
+        TextureFilterArg::Mipmap => gy_sim::TextureFilter::Mipmap,
+    }
+}
+
 /// The benchmark set of issue 3: TUM-like room sequences and plant-factory ones.
-fn suite(out: &Path, frames: usize, seed: u64, depth_model: gy_sim::DepthModel) -> Result<()> {
+fn suite(
+    out: &Path,
+    frames: usize,
+    seed: u64,
+    depth_model: gy_sim::DepthModel,
+    texture_filter: gy_sim::TextureFilter,
+) -> Result<()> {
     use AgentsKind::*;
     use CameraKind::*;
     use SceneKind::*;
@@ -173,6 +190,7 @@ fn suite(out: &Path, frames: usize, seed: u64, depth_model: gy_sim::DepthModel) 
             height: 480,
             motion_blur: false,
             depth_model,
+            texture_filter,
         };
         generate(&cfg, &out.join(name), name)?;
     }
