@@ -61,7 +61,8 @@ impl Frame {
             } else {
                 0.0
             };
-            if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth {
+            let on_edge = || rig.depth_edge_ratio > 0.0 && !depth_is_smooth(&depth, x, y, d, rig.depth_edge_ratio);
+            if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth && !on_edge() {
                 depth_at.push(d);
                 right_u.push(u - (rig.bf / d as f64) as f32);
             } else {
@@ -131,6 +132,20 @@ impl Frame {
     }
 }
 
+/// Whether the valid readings within 2 pixels of `(x, y)` spread by at most `ratio` x `d`.
+fn depth_is_smooth(depth: &DepthView, x: isize, y: isize, d: f32, ratio: f64) -> bool {
+    let (mut lo, mut hi) = (d, d);
+    for yy in (y - 2).max(0)..(y + 3).min(depth.height as isize) {
+        for xx in (x - 2).max(0)..(x + 3).min(depth.width as isize) {
+            let z = depth.metres[yy as usize * depth.width + xx as usize];
+            if z.is_finite() && z > 0.0 {
+                (lo, hi) = (lo.min(z), hi.max(z));
+            }
+        }
+    }
+    ((hi - lo) as f64) <= ratio * d as f64
+}
+
 /// A level-0 keypoint at pixel `(x, y)`, for tests that build frames by hand.
 #[cfg(test)]
 pub(crate) fn test_keypoint(x: f32, y: f32) -> KeyPoint {
@@ -176,5 +191,51 @@ mod tests {
         );
         let off = Frame::new(0, 0.0, features(), view, &test_rig().with_max_feature_depth(0.0));
         assert_eq!(off.depth, all.depth, "0 is no limit");
+    }
+
+    #[test]
+    fn keypoints_on_a_depth_edge_have_no_depth_when_asked() {
+        let (width, height) = (64, 48);
+        // A near box (2 m) in front of a far wall (8 m) whose edge is column 40; the wall
+        // slopes gently (1% a pixel) and its readings are noisy, as a smooth far surface is.
+        let metres: Vec<f32> = (0..width * height)
+            .map(|i| {
+                let (x, y) = (i % width, i / width);
+                if x < 40 {
+                    2.0
+                } else {
+                    8.0 * (1.0 + 0.01 * (x - 40) as f32) + if (x + y) % 2 == 0 { 0.05 } else { -0.05 }
+                }
+            })
+            .collect();
+        let view = DepthView {
+            width,
+            height,
+            metres: &metres,
+        };
+        let features = || Features {
+            keypoints: vec![
+                test_keypoint(20.0, 20.0),
+                test_keypoint(39.0, 20.0),
+                test_keypoint(50.0, 20.0),
+            ],
+            descriptors: vec![[0u8; 32]; 3],
+        };
+        let plain = Frame::new(0, 0.0, features(), view, &test_rig());
+        assert!(
+            plain.depth.iter().all(|&d| d > 0.0),
+            "no check by default: {:?}",
+            plain.depth
+        );
+        let checked = Frame::new(0, 0.0, features(), view, &test_rig().with_depth_edge_ratio(0.1));
+        assert_eq!(checked.depth[0], 2.0, "inside the box");
+        assert!(
+            checked.depth[1] < 0.0 && checked.right_u[1] < 0.0,
+            "on the silhouette: either surface's depth, so none"
+        );
+        assert_eq!(
+            checked.depth[2], plain.depth[2],
+            "the sloping, noisy wall is smooth enough"
+        );
     }
 }

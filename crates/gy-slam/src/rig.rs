@@ -20,6 +20,9 @@ pub struct Rig {
     /// Keypoints whose depth reads farther than this (metres) get no depth: infinite unless
     /// [`Rig::with_max_feature_depth`] sets a limit (`RGBD.MaxFeatureDepth`).
     pub max_feature_depth: f64,
+    /// Keypoints whose 5 x 5 depth neighbourhood spreads by more than this share of their
+    /// depth get no depth (0: no check); [`Rig::with_depth_edge_ratio`] (`RGBD.DepthEdgeRatio`).
+    pub depth_edge_ratio: f64,
 }
 
 impl Rig {
@@ -35,6 +38,7 @@ impl Rig {
             level_sigma2,
             log_scale_factor: scale_factor.ln(),
             max_feature_depth: f64::INFINITY,
+            depth_edge_ratio: 0.0,
         }
     }
 
@@ -44,6 +48,16 @@ impl Rig {
     /// camera in the simulator's aisles (docs/BENCHMARKS.md).
     pub fn with_max_feature_depth(mut self, metres: f64) -> Rig {
         self.max_feature_depth = if metres > 0.0 { metres } else { f64::INFINITY };
+        self
+    }
+
+    /// Keypoints on a depth edge count as having no depth: those whose 5 x 5 neighbourhood of
+    /// depth readings spreads by more than `ratio` of the keypoint's own reading (0: no check).
+    /// A corner where a near object's silhouette meets the background reads either surface's
+    /// depth; far away, the wrong one still fits the stereo residual (a 1 m error at 8 m is
+    /// under a pixel of `u_right`), so the map point lands metres off and is never rejected.
+    pub fn with_depth_edge_ratio(mut self, ratio: f64) -> Rig {
+        self.depth_edge_ratio = ratio.max(0.0);
         self
     }
 

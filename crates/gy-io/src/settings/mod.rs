@@ -74,6 +74,10 @@ pub struct Settings {
     /// (gyslam's `RGBD.MaxFeatureDepth`; 0, the default, is no limit, as ORB-SLAM3). A Kinect's
     /// depth past ~6 m comes in 15-25 cm steps (docs/BENCHMARKS.md).
     pub max_feature_depth: f64,
+    /// Keypoints whose 5 x 5 depth neighbourhood spreads by more than this share of their own
+    /// depth are treated as having none (gyslam's `RGBD.DepthEdgeRatio`; 0, the default, is
+    /// no check, as ORB-SLAM3): on a silhouette the reading may be the other surface's.
+    pub depth_edge_ratio: f64,
     pub orb: OrbExtractorSettings,
     pub detector: DetectorSettings,
     /// When a camera that tracks well still takes a keyframe (gyslam's `KeyFrame.*` keys).
@@ -163,6 +167,17 @@ impl Settings {
                 ))
             }
         };
+        let edge_key = "RGBD.DepthEdgeRatio";
+        let depth_edge_ratio = match r.f64(edge_key)? {
+            None => 0.0,
+            Some(m) if m >= 0.0 && m.is_finite() => m,
+            Some(m) => {
+                return Err(r.bad_value(
+                    edge_key,
+                    format!("`{edge_key}` must be 0 (no check) or a share of the depth such as 0.1, found {m}"),
+                ))
+            }
+        };
         let defaults = OrbExtractorSettings::default();
         let orb = OrbExtractorSettings {
             n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
@@ -193,6 +208,7 @@ impl Settings {
             th_depth,
             depth_map_factor,
             max_feature_depth,
+            depth_edge_ratio,
             orb,
             detector,
             keyframes,
@@ -277,6 +293,7 @@ impl Settings {
             th_depth: 40.0,
             depth_map_factor,
             max_feature_depth: 0.0,
+            depth_edge_ratio: 0.0,
             orb: OrbExtractorSettings::default(),
             detector: DetectorSettings::default(),
             keyframes: KeyFrameSettings::default(),
@@ -362,6 +379,26 @@ mod tests {
 
     pub(super) fn parse(text: &str) -> Result<Settings> {
         Settings::parse(text, Path::new("cam.yaml"))
+    }
+
+    #[test]
+    fn depth_edge_ratio_is_optional_and_checked() {
+        assert_eq!(
+            parse(ORBSLAM3_TUM3).unwrap().depth_edge_ratio,
+            0.0,
+            "no check by default"
+        );
+        let s = parse(&format!("{ORBSLAM3_TUM3}RGBD.DepthEdgeRatio: 0.1\n")).unwrap();
+        assert_eq!(s.depth_edge_ratio, 0.1);
+        for bad in ["-0.1", "edge"] {
+            let e = parse(&format!("{ORBSLAM3_TUM3}RGBD.DepthEdgeRatio: {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("RGBD.DepthEdgeRatio") && e.contains("cam.yaml"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -364,7 +364,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         settings.orb.scale_factor,
         settings.orb.n_levels as usize,
     )
-    .with_max_feature_depth(settings.max_feature_depth);
+    .with_max_feature_depth(settings.max_feature_depth)
+    .with_depth_edge_ratio(settings.depth_edge_ratio);
     let options = LocalMappingOptions {
         bundle_adjust: !args.no_local_ba,
         ..LocalMappingOptions::default()
