@@ -148,9 +148,9 @@ mod tests {
                 filter,
             )
         };
-        let cam = world.camera.clone();
+        let cam = world.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
-        let mut fine_cam = cam.clone();
+        let mut fine_cam = cam;
         const S: usize = 8;
         let s = S as f64;
         (fine_cam.fx, fine_cam.fy) = (s * cam.fx, s * cam.fy);
