@@ -6,7 +6,7 @@ use gy_geom::{Se3, Vec3};
 use gy_orb::{undistort_keypoints, undistorted_bounds, Descriptor, FeatureGrid, Features, KeyPoint};
 
 use crate::map::MapPointId;
-use crate::optimize::PoseObservation;
+use crate::optimize::{PoseObservation, CHI2_STEREO};
 use crate::rig::Rig;
 
 /// A depth map in metres (0 or non-finite = no reading), row-major.
@@ -61,7 +61,7 @@ impl Frame {
             } else {
                 0.0
             };
-            let on_edge = || rig.depth_edge_ratio > 0.0 && !depth_is_smooth(&depth, x, y, d, rig.depth_edge_ratio);
+            let on_edge = || rig.depth_edge_ratio > 0.0 && on_ambiguous_depth_edge(&depth, x, y, d, k.level, rig);
             if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth && !on_edge() {
                 depth_at.push(d);
                 right_u.push(u - (rig.bf / d as f64) as f32);
@@ -132,8 +132,13 @@ impl Frame {
     }
 }
 
-/// Whether the valid readings within 2 pixels of `(x, y)` spread by at most `ratio` x `d`.
-fn depth_is_smooth(depth: &DepthView, x: isize, y: isize, d: f32, ratio: f64) -> bool {
+/// Whether keypoint depth `d` at `(x, y)` sits on a depth edge that the stereo residual cannot
+/// police: the valid readings within 2 pixels spread by more than `rig.depth_edge_ratio` x `d`,
+/// yet the two extremes' disparities differ by less than the stereo chi-square bound at the
+/// keypoint's level. A reading of the wrong surface then fits `u_right` and stays an inlier.
+/// Where the disparities differ by more (a near silhouette), a wrong reading is rejected as an
+/// outlier, and a right one is worth keeping.
+fn on_ambiguous_depth_edge(depth: &DepthView, x: isize, y: isize, d: f32, level: u8, rig: &Rig) -> bool {
     let (mut lo, mut hi) = (d, d);
     for yy in (y - 2).max(0)..(y + 3).min(depth.height as isize) {
         for xx in (x - 2).max(0)..(x + 3).min(depth.width as isize) {
@@ -143,7 +148,9 @@ fn depth_is_smooth(depth: &DepthView, x: isize, y: isize, d: f32, ratio: f64) ->
             }
         }
     }
-    ((hi - lo) as f64) <= ratio * d as f64
+    let spread = (hi - lo) as f64 > rig.depth_edge_ratio * d as f64;
+    let disparity_gap = rig.bf * (1.0 / lo as f64 - 1.0 / hi as f64);
+    spread && disparity_gap.powi(2) < CHI2_STEREO * rig.level_sigma2[level as usize]
 }
 
 /// A level-0 keypoint at pixel `(x, y)`, for tests that build frames by hand.
@@ -194,17 +201,19 @@ mod tests {
     }
 
     #[test]
-    fn keypoints_on_a_depth_edge_have_no_depth_when_asked() {
-        let (width, height) = (64, 48);
-        // A near box (2 m) in front of a far wall (8 m) whose edge is column 40; the wall
-        // slopes gently (1% a pixel) and its readings are noisy, as a smooth far surface is.
+    fn keypoints_on_a_far_depth_edge_have_no_depth_when_asked() {
+        let (width, height) = (96, 48);
+        // Columns 0-39: a near box (1 m) in front of a wall at 2.5 m (columns 40-59); columns
+        // 60-95: a far shelf (6 m) in front of a far wall (9 m, from column 80) that slopes
+        // gently (1% a pixel) and reads noisily, as a smooth far surface does.
         let metres: Vec<f32> = (0..width * height)
             .map(|i| {
                 let (x, y) = (i % width, i / width);
-                if x < 40 {
-                    2.0
-                } else {
-                    8.0 * (1.0 + 0.01 * (x - 40) as f32) + if (x + y) % 2 == 0 { 0.05 } else { -0.05 }
+                match x {
+                    0..40 => 1.0,
+                    40..60 => 2.5,
+                    60..80 => 6.0,
+                    _ => 9.0 * (1.0 + 0.01 * (x - 80) as f32) + if (x + y) % 2 == 0 { 0.05 } else { -0.05 },
                 }
             })
             .collect();
@@ -213,13 +222,10 @@ mod tests {
             height,
             metres: &metres,
         };
+        let xs = [20.0, 39.0, 79.0, 88.0];
         let features = || Features {
-            keypoints: vec![
-                test_keypoint(20.0, 20.0),
-                test_keypoint(39.0, 20.0),
-                test_keypoint(50.0, 20.0),
-            ],
-            descriptors: vec![[0u8; 32]; 3],
+            keypoints: xs.iter().map(|&x| test_keypoint(x, 20.0)).collect(),
+            descriptors: vec![[0u8; 32]; xs.len()],
         };
         let plain = Frame::new(0, 0.0, features(), view, &test_rig());
         assert!(
@@ -228,14 +234,19 @@ mod tests {
             plain.depth
         );
         let checked = Frame::new(0, 0.0, features(), view, &test_rig().with_depth_edge_ratio(0.1));
-        assert_eq!(checked.depth[0], 2.0, "inside the box");
+        assert_eq!(checked.depth[0], 1.0, "inside the near box");
+        assert_eq!(
+            checked.depth[1], 1.0,
+            "the near silhouette: 1 m against 2.5 m is 24 px of disparity, which the stereo \
+             residual rejects when the reading is the wrong surface's, so the depth stays"
+        );
         assert!(
-            checked.depth[1] < 0.0 && checked.right_u[1] < 0.0,
-            "on the silhouette: either surface's depth, so none"
+            checked.depth[2] < 0.0 && checked.right_u[2] < 0.0,
+            "the far silhouette: 6 m against 9 m is 2.2 px, a wrong reading would fit, so none"
         );
         assert_eq!(
-            checked.depth[2], plain.depth[2],
-            "the sloping, noisy wall is smooth enough"
+            checked.depth[3], plain.depth[3],
+            "the sloping, noisy far wall is smooth enough"
         );
     }
 }
