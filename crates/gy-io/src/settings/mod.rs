@@ -156,28 +156,8 @@ impl Settings {
         let depth_key = if v1 { "RGBD.DepthMapFactor" } else { "DepthMapFactor" };
         let depth_map_factor = r.positive(depth_key, depth_map_factor)?;
         let th_depth = r.positive(if v1 { "Stereo.ThDepth" } else { "ThDepth" }, th_depth)?;
-        let max_key = "RGBD.MaxFeatureDepth";
-        let max_feature_depth = match r.f64(max_key)? {
-            None => 0.0,
-            Some(m) if m >= 0.0 && m.is_finite() => m,
-            Some(m) => {
-                return Err(r.bad_value(
-                    max_key,
-                    format!("`{max_key}` must be 0 (no limit) or a depth in metres, found {m}"),
-                ))
-            }
-        };
-        let edge_key = "RGBD.DepthEdgeRatio";
-        let depth_edge_ratio = match r.f64(edge_key)? {
-            None => 0.0,
-            Some(m) if m >= 0.0 && m.is_finite() => m,
-            Some(m) => {
-                return Err(r.bad_value(
-                    edge_key,
-                    format!("`{edge_key}` must be 0 (no check) or a share of the depth such as 0.1, found {m}"),
-                ))
-            }
-        };
+        let max_feature_depth = r.zero_or_more("RGBD.MaxFeatureDepth", "a depth in metres")?;
+        let depth_edge_ratio = r.zero_or_more("RGBD.DepthEdgeRatio", "a share of the depth such as 0.1")?;
         let defaults = OrbExtractorSettings::default();
         let orb = OrbExtractorSettings {
             n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
@@ -382,42 +362,21 @@ mod tests {
     }
 
     #[test]
-    fn depth_edge_ratio_is_optional_and_checked() {
-        assert_eq!(
-            parse(ORBSLAM3_TUM3).unwrap().depth_edge_ratio,
-            0.0,
-            "no check by default"
-        );
-        let s = parse(&format!("{ORBSLAM3_TUM3}RGBD.DepthEdgeRatio: 0.1\n")).unwrap();
-        assert_eq!(s.depth_edge_ratio, 0.1);
-        for bad in ["-0.1", "edge"] {
-            let e = parse(&format!("{ORBSLAM3_TUM3}RGBD.DepthEdgeRatio: {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(
-                e.contains("RGBD.DepthEdgeRatio") && e.contains("cam.yaml"),
-                "{bad}: {e}"
-            );
-        }
-    }
-
-    #[test]
-    fn max_feature_depth_is_optional_and_checked() {
-        assert_eq!(
-            parse(ORBSLAM3_TUM3).unwrap().max_feature_depth,
-            0.0,
-            "no limit by default"
-        );
-        let s = parse(&format!("{ORBSLAM3_TUM3}RGBD.MaxFeatureDepth: 6.0\n")).unwrap();
-        assert_eq!(s.max_feature_depth, 6.0);
-        for bad in ["-1.0", "far"] {
-            let e = parse(&format!("{ORBSLAM3_TUM3}RGBD.MaxFeatureDepth: {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(
-                e.contains("RGBD.MaxFeatureDepth") && e.contains("cam.yaml"),
-                "{bad}: {e}"
-            );
+    fn gyslam_depth_keys_are_optional_and_checked() {
+        let field = |s: &Settings, key: &str| match key {
+            "RGBD.MaxFeatureDepth" => s.max_feature_depth,
+            _ => s.depth_edge_ratio,
+        };
+        for (key, good) in [("RGBD.MaxFeatureDepth", 6.0), ("RGBD.DepthEdgeRatio", 0.1)] {
+            assert_eq!(field(&parse(ORBSLAM3_TUM3).unwrap(), key), 0.0, "{key}: off by default");
+            let s = parse(&format!("{ORBSLAM3_TUM3}{key}: {good}\n")).unwrap();
+            assert_eq!(field(&s, key), good);
+            for bad in ["-0.1", "far"] {
+                let e = parse(&format!("{ORBSLAM3_TUM3}{key}: {bad}\n"))
+                    .unwrap_err()
+                    .to_string();
+                assert!(e.contains(key) && e.contains("cam.yaml"), "{key} {bad}: {e}");
+            }
         }
     }
 
