@@ -126,6 +126,24 @@ impl Frame {
         }
     }
 
+    /// Forget the depth of every keypoint on a depth edge (its 5 x 5 readings spreading by more
+    /// than `rig.depth_edge_ratio` of its depth), near ones too: for a translating camera, where
+    /// a corner made by a silhouette against the background slides along the edge.
+    pub fn forget_depth_on_every_edge(&mut self, depth: DepthView, rig: &Rig) {
+        for i in 0..self.len() {
+            let d = self.depth[i];
+            if d <= 0.0 {
+                continue;
+            }
+            let k = &self.keypoints[i];
+            let (lo, hi) = depth_extremes(&depth, k.x.round() as isize, k.y.round() as isize, d);
+            if (hi - lo) as f64 > rig.depth_edge_ratio * d as f64 {
+                self.depth[i] = -1.0;
+                self.right_u[i] = -1.0;
+            }
+        }
+    }
+
     /// Keypoints with a depth reading closer than the close/far threshold.
     pub fn is_close(&self, i: usize, rig: &Rig) -> bool {
         self.depth[i] > 0.0 && (self.depth[i] as f64) < rig.th_depth
@@ -139,6 +157,14 @@ impl Frame {
 /// Where the disparities differ by more (a near silhouette), a wrong reading is rejected as an
 /// outlier, and a right one is worth keeping.
 fn on_ambiguous_depth_edge(depth: &DepthView, x: isize, y: isize, d: f32, level: u8, rig: &Rig) -> bool {
+    let (lo, hi) = depth_extremes(depth, x, y, d);
+    let spread = (hi - lo) as f64 > rig.depth_edge_ratio * d as f64;
+    let disparity_gap = rig.bf * (1.0 / lo as f64 - 1.0 / hi as f64);
+    spread && disparity_gap.powi(2) < CHI2_STEREO * rig.level_sigma2[level as usize]
+}
+
+/// The least and greatest valid readings within 2 pixels of `(x, y)`, and `d`.
+fn depth_extremes(depth: &DepthView, x: isize, y: isize, d: f32) -> (f32, f32) {
     let (mut lo, mut hi) = (d, d);
     for yy in (y - 2).max(0)..(y + 3).min(depth.height as isize) {
         for xx in (x - 2).max(0)..(x + 3).min(depth.width as isize) {
@@ -148,9 +174,7 @@ fn on_ambiguous_depth_edge(depth: &DepthView, x: isize, y: isize, d: f32, level:
             }
         }
     }
-    let spread = (hi - lo) as f64 > rig.depth_edge_ratio * d as f64;
-    let disparity_gap = rig.bf * (1.0 / lo as f64 - 1.0 / hi as f64);
-    spread && disparity_gap.powi(2) < CHI2_STEREO * rig.level_sigma2[level as usize]
+    (lo, hi)
 }
 
 /// A level-0 keypoint at pixel `(x, y)`, for tests that build frames by hand.
@@ -247,6 +271,18 @@ mod tests {
         assert_eq!(
             checked.depth[3], plain.depth[3],
             "the sloping, noisy far wall is smooth enough"
+        );
+        // A travelling camera forgets the near silhouette's depth too, and nothing else.
+        let mut travelling = checked.clone();
+        travelling.forget_depth_on_every_edge(view, &test_rig().with_depth_edge_ratio(0.1));
+        assert!(
+            travelling.depth[1] < 0.0 && travelling.right_u[1] < 0.0,
+            "the near silhouette"
+        );
+        assert_eq!(
+            (travelling.depth[0], travelling.depth[3]),
+            (checked.depth[0], checked.depth[3]),
+            "off the edges"
         );
     }
 }

@@ -23,6 +23,10 @@ pub struct Rig {
     /// Keypoints whose 5 x 5 depth neighbourhood spreads by more than this share of their
     /// depth get no depth (0: no check); [`Rig::with_depth_edge_ratio`] (`RGBD.DepthEdgeRatio`).
     pub depth_edge_ratio: f64,
+    /// A camera that moved more than this many metres since the last frame forgets the depth of
+    /// every keypoint on a depth edge, near ones too (infinite: never);
+    /// [`Rig::with_depth_edge_travel`] (`RGBD.DepthEdgeTravelSpeed`).
+    pub depth_edge_travel: f64,
 }
 
 impl Rig {
@@ -39,6 +43,7 @@ impl Rig {
             log_scale_factor: scale_factor.ln(),
             max_feature_depth: f64::INFINITY,
             depth_edge_ratio: 0.0,
+            depth_edge_travel: f64::INFINITY,
         }
     }
 
@@ -58,6 +63,20 @@ impl Rig {
     /// under a pixel of `u_right`), so the map point lands metres off and is never rejected.
     pub fn with_depth_edge_ratio(mut self, ratio: f64) -> Rig {
         self.depth_edge_ratio = ratio.max(0.0);
+        self
+    }
+
+    /// With [`Rig::with_depth_edge_ratio`] on, a camera travelling more than `metres_per_frame`
+    /// forgets the depth of every keypoint on a depth edge, not only far ones (0: never). A
+    /// corner made by a silhouette against the background is no fixed point: it slides along
+    /// the edge as the camera translates, so its depth places a map point that is wrong from
+    /// the next frame on. A camera that stands or turns sees it hold still, and keeps it.
+    pub fn with_depth_edge_travel(mut self, metres_per_frame: f64) -> Rig {
+        self.depth_edge_travel = if metres_per_frame > 0.0 {
+            metres_per_frame
+        } else {
+            f64::INFINITY
+        };
         self
     }
 

@@ -197,7 +197,13 @@ impl Tracker {
     /// Track a frame whose depth image is at hand: with the motion check on
     /// ([`TrackingParams::motion_check`]), keypoints on moving objects are found against the
     /// depth of an earlier frame and left out of the pose and the map.
-    pub fn track_checked(&mut self, frame: Frame, depth: Option<DepthView>) -> TrackOutcome {
+    pub fn track_checked(&mut self, mut frame: Frame, depth: Option<DepthView>) -> TrackOutcome {
+        // The motion model's last step says whether the camera travels (Rig::with_depth_edge_travel).
+        if let (Some(view), Some(v)) = (depth, self.velocity.as_ref()) {
+            if self.rig.depth_edge_ratio > 0.0 && v.translation.vector.norm() > self.rig.depth_edge_travel {
+                frame.forget_depth_on_every_edge(view, &self.rig);
+            }
+        }
         let shared = Arc::clone(&self.map);
         let mut map = shared.write().unwrap_or_else(|poisoned| poisoned.into_inner());
         let outcome = self.track_with(&mut map, frame);

@@ -78,6 +78,10 @@ pub struct Settings {
     /// depth are treated as having none (gyslam's `RGBD.DepthEdgeRatio`; 0, the default, is
     /// no check, as ORB-SLAM3): on a silhouette the reading may be the other surface's.
     pub depth_edge_ratio: f64,
+    /// With `depth_edge_ratio` on: above this camera speed (m/s) every keypoint on a depth edge
+    /// has none, near ones too (gyslam's `RGBD.DepthEdgeTravelSpeed`; 0 is never): a
+    /// silhouette's corner slides as the camera translates.
+    pub depth_edge_travel_speed: f64,
     pub orb: OrbExtractorSettings,
     pub detector: DetectorSettings,
     /// When a camera that tracks well still takes a keyframe (gyslam's `KeyFrame.*` keys).
@@ -158,6 +162,7 @@ impl Settings {
         let th_depth = r.positive(if v1 { "Stereo.ThDepth" } else { "ThDepth" }, th_depth)?;
         let max_feature_depth = r.zero_or_more("RGBD.MaxFeatureDepth", "a depth in metres")?;
         let depth_edge_ratio = r.zero_or_more("RGBD.DepthEdgeRatio", "a share of the depth such as 0.1")?;
+        let depth_edge_travel_speed = r.zero_or_more("RGBD.DepthEdgeTravelSpeed", "a camera speed in m/s")?;
         let defaults = OrbExtractorSettings::default();
         let orb = OrbExtractorSettings {
             n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
@@ -189,6 +194,7 @@ impl Settings {
             depth_map_factor,
             max_feature_depth,
             depth_edge_ratio,
+            depth_edge_travel_speed,
             orb,
             detector,
             keyframes,
@@ -274,6 +280,7 @@ impl Settings {
             depth_map_factor,
             max_feature_depth: 0.0,
             depth_edge_ratio: 0.0,
+            depth_edge_travel_speed: 0.0,
             orb: OrbExtractorSettings::default(),
             detector: DetectorSettings::default(),
             keyframes: KeyFrameSettings::default(),
@@ -365,9 +372,14 @@ mod tests {
     fn gyslam_depth_keys_are_optional_and_checked() {
         let field = |s: &Settings, key: &str| match key {
             "RGBD.MaxFeatureDepth" => s.max_feature_depth,
-            _ => s.depth_edge_ratio,
+            "RGBD.DepthEdgeRatio" => s.depth_edge_ratio,
+            _ => s.depth_edge_travel_speed,
         };
-        for (key, good) in [("RGBD.MaxFeatureDepth", 6.0), ("RGBD.DepthEdgeRatio", 0.1)] {
+        for (key, good) in [
+            ("RGBD.MaxFeatureDepth", 6.0),
+            ("RGBD.DepthEdgeRatio", 0.1),
+            ("RGBD.DepthEdgeTravelSpeed", 0.3),
+        ] {
             assert_eq!(field(&parse(ORBSLAM3_TUM3).unwrap(), key), 0.0, "{key}: off by default");
             let s = parse(&format!("{ORBSLAM3_TUM3}{key}: {good}\n")).unwrap();
             assert_eq!(field(&s, key), good);

@@ -365,7 +365,8 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
         settings.orb.n_levels as usize,
     )
     .with_max_feature_depth(settings.max_feature_depth)
-    .with_depth_edge_ratio(settings.depth_edge_ratio);
+    .with_depth_edge_ratio(settings.depth_edge_ratio)
+    .with_depth_edge_travel(settings.depth_edge_travel_speed / settings.fps);
     let options = LocalMappingOptions {
         bundle_adjust: !args.no_local_ba,
         ..LocalMappingOptions::default()
