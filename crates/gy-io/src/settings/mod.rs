@@ -75,12 +75,15 @@ pub struct Settings {
     /// depth past ~6 m comes in 15-25 cm steps (docs/BENCHMARKS.md).
     pub max_feature_depth: f64,
     /// Keypoints whose 5 x 5 depth neighbourhood spreads by more than this share of their own
-    /// depth are treated as having none (gyslam's `RGBD.DepthEdgeRatio`; 0, the default, is
-    /// no check, as ORB-SLAM3): on a silhouette the reading may be the other surface's.
+    /// depth, and whose extremes' disparities a wrong reading would pass the stereo residual
+    /// with, are treated as having none (gyslam's `RGBD.DepthEdgeRatio`; 0 is no check, as
+    /// ORB-SLAM3; [`DEFAULT_DEPTH_EDGE_RATIO`] where absent): on a silhouette the reading may
+    /// be the other surface's.
     pub depth_edge_ratio: f64,
     /// With `depth_edge_ratio` on: above this camera speed (m/s) every keypoint on a depth edge
-    /// has none, near ones too (gyslam's `RGBD.DepthEdgeTravelSpeed`; 0 is never): a
-    /// silhouette's corner slides as the camera translates.
+    /// has none, near ones too (gyslam's `RGBD.DepthEdgeTravelSpeed`; 0 is never;
+    /// [`DEFAULT_DEPTH_EDGE_TRAVEL_SPEED`] where absent): a silhouette's corner slides as the
+    /// camera translates.
     pub depth_edge_travel_speed: f64,
     pub orb: OrbExtractorSettings,
     pub detector: DetectorSettings,
@@ -160,9 +163,17 @@ impl Settings {
         let depth_key = if v1 { "RGBD.DepthMapFactor" } else { "DepthMapFactor" };
         let depth_map_factor = r.positive(depth_key, depth_map_factor)?;
         let th_depth = r.positive(if v1 { "Stereo.ThDepth" } else { "ThDepth" }, th_depth)?;
-        let max_feature_depth = r.zero_or_more("RGBD.MaxFeatureDepth", "a depth in metres")?;
-        let depth_edge_ratio = r.zero_or_more("RGBD.DepthEdgeRatio", "a share of the depth such as 0.1")?;
-        let depth_edge_travel_speed = r.zero_or_more("RGBD.DepthEdgeTravelSpeed", "a camera speed in m/s")?;
+        let max_feature_depth = r.zero_or_more("RGBD.MaxFeatureDepth", 0.0, "a depth in metres")?;
+        let depth_edge_ratio = r.zero_or_more(
+            "RGBD.DepthEdgeRatio",
+            DEFAULT_DEPTH_EDGE_RATIO,
+            "a share of the depth such as 0.1",
+        )?;
+        let depth_edge_travel_speed = r.zero_or_more(
+            "RGBD.DepthEdgeTravelSpeed",
+            DEFAULT_DEPTH_EDGE_TRAVEL_SPEED,
+            "a camera speed in m/s",
+        )?;
         let defaults = OrbExtractorSettings::default();
         let orb = OrbExtractorSettings {
             n_features: r.u32("ORBextractor.nFeatures")?.unwrap_or(defaults.n_features),
@@ -279,8 +290,8 @@ impl Settings {
             th_depth: 40.0,
             depth_map_factor,
             max_feature_depth: 0.0,
-            depth_edge_ratio: 0.0,
-            depth_edge_travel_speed: 0.0,
+            depth_edge_ratio: DEFAULT_DEPTH_EDGE_RATIO,
+            depth_edge_travel_speed: DEFAULT_DEPTH_EDGE_TRAVEL_SPEED,
             orb: OrbExtractorSettings::default(),
             detector: DetectorSettings::default(),
             keyframes: KeyFrameSettings::default(),
@@ -340,11 +351,25 @@ impl Settings {
             o.ini_th_fast,
             o.min_th_fast
         );
+        let _ = write!(
+            s,
+            "\n# gyslam: keypoints on a depth edge (5x5 readings spreading by more than this share of the depth) get no\n# depth where a wrong surface's reading would pass the stereo residual; every edge above this camera speed\n# (m/s); 0: no check, as ORB-SLAM3\nRGBD.DepthEdgeRatio: {}\nRGBD.DepthEdgeTravelSpeed: {}\n",
+            yaml_float(self.depth_edge_ratio),
+            yaml_float(self.depth_edge_travel_speed)
+        );
         self.detector.write_yaml(&mut s);
         self.keyframes.write_yaml(&mut s);
         s
     }
 }
+
+/// `RGBD.DepthEdgeRatio` where a file has none: a keypoint whose 5x5 depth neighbourhood
+/// spreads by more than 10% of its depth sits on a depth edge (docs/BENCHMARKS.md, "Far
+/// silhouettes"). 0 in a file gives ORB-SLAM3's behaviour.
+pub const DEFAULT_DEPTH_EDGE_RATIO: f64 = 0.1;
+/// `RGBD.DepthEdgeTravelSpeed` where a file has none, m/s: above it (1 cm a frame at 30 FPS, a
+/// transport robot's pace rather than a handheld camera's) every depth edge loses its depth.
+pub const DEFAULT_DEPTH_EDGE_TRAVEL_SPEED: f64 = 0.3;
 
 /// A float that OpenCV reads back as a float (always with a decimal point), at full precision.
 fn yaml_float(v: f64) -> String {
@@ -375,12 +400,18 @@ mod tests {
             "RGBD.DepthEdgeRatio" => s.depth_edge_ratio,
             _ => s.depth_edge_travel_speed,
         };
-        for (key, good) in [
-            ("RGBD.MaxFeatureDepth", 6.0),
-            ("RGBD.DepthEdgeRatio", 0.1),
-            ("RGBD.DepthEdgeTravelSpeed", 0.3),
+        for (key, default, good) in [
+            ("RGBD.MaxFeatureDepth", 0.0, 6.0),
+            ("RGBD.DepthEdgeRatio", DEFAULT_DEPTH_EDGE_RATIO, 0.05),
+            ("RGBD.DepthEdgeTravelSpeed", DEFAULT_DEPTH_EDGE_TRAVEL_SPEED, 0.5),
         ] {
-            assert_eq!(field(&parse(ORBSLAM3_TUM3).unwrap(), key), 0.0, "{key}: off by default");
+            assert_eq!(
+                field(&parse(ORBSLAM3_TUM3).unwrap(), key),
+                default,
+                "{key}: its default where absent"
+            );
+            let off = parse(&format!("{ORBSLAM3_TUM3}{key}: 0\n")).unwrap();
+            assert_eq!(field(&off, key), 0.0, "{key}: 0 is off");
             let s = parse(&format!("{ORBSLAM3_TUM3}{key}: {good}\n")).unwrap();
             assert_eq!(field(&s, key), good);
             for bad in ["-0.1", "far"] {
@@ -425,6 +456,10 @@ mod tests {
             assert!((back.bf - s.bf).abs() < 1e-12, "{name}");
             assert_eq!(back.depth_map_factor, s.depth_map_factor);
             assert_eq!(back.orb, s.orb);
+            assert_eq!(
+                (back.depth_edge_ratio, back.depth_edge_travel_speed),
+                (s.depth_edge_ratio, s.depth_edge_travel_speed)
+            );
         }
         assert_eq!(Settings::preset("TUM2").unwrap().depth_map_factor, 5208.0);
         assert!(Settings::preset("TUM4").is_none());

@@ -109,11 +109,11 @@ impl Reader<'_> {
         Err(self.bad_value(key, format!("`{key}` must be positive, found {value}")))
     }
 
-    /// An optional gyslam key whose 0 (and absence) means "off": a finite, non-negative value;
-    /// `meaning` says what a non-zero one is, for the message.
-    pub(super) fn zero_or_more(&self, key: &str, meaning: &str) -> Result<f64> {
+    /// An optional gyslam key whose 0 means "off": a finite, non-negative value, `default` where
+    /// absent; `meaning` says what a non-zero one is, for the message.
+    pub(super) fn zero_or_more(&self, key: &str, default: f64, meaning: &str) -> Result<f64> {
         match self.f64(key)? {
-            None => Ok(0.0),
+            None => Ok(default),
             Some(v) if v >= 0.0 && v.is_finite() => Ok(v),
             Some(v) => Err(self.bad_value(key, format!("`{key}` must be 0 (off) or {meaning}, found {v}"))),
         }
