@@ -9,6 +9,22 @@ fn gyslam(args: &[&str]) -> Output {
         .expect("gyslam runs")
 }
 
+/// `gyslam sim ARGS --out DIR/NAME`, which must succeed: the sequence and its ground truth's
+/// header.
+fn simulate(dir: &std::path::Path, name: &str, args: &[&str]) -> (gy_io::TumSequence, String) {
+    let out = dir.join(name);
+    let mut all = vec!["sim"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    let r = gyslam(&all);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let header = std::fs::read_to_string(out.join("groundtruth.txt")).unwrap();
+    (
+        gy_io::TumSequence::open(&out, gy_io::SequenceOptions::default()).unwrap(),
+        header,
+    )
+}
+
 fn lines(path: &std::path::Path) -> Vec<String> {
     std::fs::read_to_string(path)
         .unwrap()
@@ -63,29 +79,18 @@ fn a_sequence_in_tum_layout() {
 #[test]
 fn kinect_depth_differs_from_the_default_in_depth_only() {
     let tmp = tempfile::tempdir().unwrap();
-    let make = |name: &str, extra: &[&str]| {
-        let out = tmp.path().join(name);
-        let mut args = vec![
-            "sim", "--camera", "rpy", "--seed", "3", "--frames", "2", "--size", "160x120",
-        ];
-        args.extend_from_slice(extra);
-        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
-        let r = gyslam(&args);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        gy_io::TumSequence::open(&out, gy_io::SequenceOptions::default()).unwrap()
-    };
-    let gaussian = make("gaussian", &[]);
-    let kinect = make("kinect", &["--depth-model", "kinect"]);
-    let header = |seq: &str| std::fs::read_to_string(tmp.path().join(seq).join("groundtruth.txt")).unwrap();
-    assert!(
-        header("kinect").contains("--size 160x120 --depth-model kinect'"),
-        "{}",
-        header("kinect")
+    let base = ["--camera", "rpy", "--seed", "3", "--frames", "2", "--size", "160x120"];
+    let (gaussian, gaussian_header) = simulate(tmp.path(), "gaussian", &base);
+    let (kinect, kinect_header) = simulate(
+        tmp.path(),
+        "kinect",
+        &[&base[..], &["--depth-model", "kinect"]].concat(),
     );
     assert!(
-        !header("gaussian").contains("--depth-model"),
-        "the default is not written"
+        kinect_header.contains("--size 160x120 --depth-model kinect'"),
+        "{kinect_header}"
     );
+    assert!(!gaussian_header.contains("--depth-model"), "the default is not written");
     // The Kinect v1's f b at 160 columns: 580 / 4 px x 7.5 cm.
     let fb = 580.0 / 4.0 * 0.075;
     for i in 0..2 {
@@ -116,33 +121,21 @@ fn kinect_depth_differs_from_the_default_in_depth_only() {
 #[test]
 fn mipmapped_textures_differ_from_the_default_in_colour_only() {
     let tmp = tempfile::tempdir().unwrap();
-    let make = |name: &str, extra: &[&str]| {
-        let out = tmp.path().join(name);
-        let mut args = vec![
-            "sim",
-            "--scene",
-            "plant-factory",
-            "--camera",
-            "handheld",
-            "--seed",
-            "4",
-            "--frames",
-            "2",
-            "--size",
-            "160x120",
-        ];
-        args.extend_from_slice(extra);
-        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
-        let r = gyslam(&args);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        let header = std::fs::read_to_string(out.join("groundtruth.txt")).unwrap();
-        (
-            gy_io::TumSequence::open(&out, gy_io::SequenceOptions::default()).unwrap(),
-            header,
-        )
-    };
-    let (bilinear, plain_header) = make("bilinear", &["--texture-filter", "bilinear"]);
-    let (mipmap, header) = make("mipmap", &["--texture-filter", "mipmap"]);
+    let base = [
+        "--scene",
+        "plant-factory",
+        "--camera",
+        "handheld",
+        "--seed",
+        "4",
+        "--frames",
+        "2",
+        "--size",
+        "160x120",
+    ];
+    let filter = |f| [&base[..], &["--texture-filter", f]].concat();
+    let (bilinear, plain_header) = simulate(tmp.path(), "bilinear", &filter("bilinear"));
+    let (mipmap, header) = simulate(tmp.path(), "mipmap", &filter("mipmap"));
     assert!(header.contains("--size 160x120 --texture-filter mipmap'"), "{header}");
     assert!(!plain_header.contains("--texture-filter"), "the default is not written");
     for i in 0..2 {
