@@ -21,7 +21,8 @@ pub struct Rig {
     /// [`Rig::with_max_feature_depth`] sets a limit (`RGBD.MaxFeatureDepth`).
     pub max_feature_depth: f64,
     /// Keypoints whose 5 x 5 depth neighbourhood spreads by more than this share of their
-    /// depth get no depth (0: no check); [`Rig::with_depth_edge_ratio`] (`RGBD.DepthEdgeRatio`).
+    /// depth, with extremes whose disparities a wrong reading would pass the stereo residual
+    /// with, get no depth (0: no check); [`Rig::with_depth_edge_ratio`] (`RGBD.DepthEdgeRatio`).
     pub depth_edge_ratio: f64,
     /// A camera that moved more than this many metres since the last frame forgets the depth of
     /// every keypoint on a depth edge, near ones too (infinite: never);
@@ -56,11 +57,13 @@ impl Rig {
         self
     }
 
-    /// Keypoints on a depth edge count as having no depth: those whose 5 x 5 neighbourhood of
-    /// depth readings spreads by more than `ratio` of the keypoint's own reading (0: no check).
-    /// A corner where a near object's silhouette meets the background reads either surface's
+    /// Keypoints on a far depth edge count as having no depth: those whose 5 x 5 neighbourhood
+    /// of depth readings spreads by more than `ratio` of the keypoint's own reading while the
+    /// extremes' disparities differ by less than the stereo chi-square bound (0: no check).
+    /// A corner where an object's silhouette meets the background reads either surface's
     /// depth; far away, the wrong one still fits the stereo residual (a 1 m error at 8 m is
     /// under a pixel of `u_right`), so the map point lands metres off and is never rejected.
+    /// Near, a wrong reading fails the residual, and a right one is kept.
     pub fn with_depth_edge_ratio(mut self, ratio: f64) -> Rig {
         self.depth_edge_ratio = ratio.max(0.0);
         self
