@@ -83,19 +83,16 @@ impl Texture {
         let level = texels.log2().min(self.mips.len() as f32);
         let fine = level.floor() as usize;
         let t = level - fine as f32;
+        // Texel coordinates at level 0; texel j of level k covers level-0 texels 2^k j ..
+        // 2^k (j + 1) - 1, whose centre lies (2^k - 1) / 2 level-0 texels to the right of
+        // theirs: without that offset the image would shift as a surface moves from one level
+        // to the next.
+        let (x0, y0) = (u / self.metres * self.size as f32, v / self.metres * self.size as f32);
         let at = |k: usize| -> [f32; 3] {
-            if k == 0 {
-                return self.sample(u, v);
-            }
-            let (grid, n) = (&self.mips[k - 1], self.size >> k);
-            // Texel j of level k covers level-0 texels 2^k j .. 2^k (j + 1) - 1, whose
-            // centre lies (2^k - 1) / 2 level-0 texels to the right of theirs: without that
-            // offset the image would shift as a surface moves from one level to the next.
+            let grid = if k == 0 { &self.rgb } else { &self.mips[k - 1] };
             let scale = (1usize << k) as f32;
             let offset = 0.5 * (scale - 1.0);
-            let x = (u / self.metres * self.size as f32 - offset) / scale;
-            let y = (v / self.metres * self.size as f32 - offset) / scale;
-            bilinear(grid, n, x, y)
+            bilinear(grid, self.size >> k, (x0 - offset) / scale, (y0 - offset) / scale)
         };
         let a = at(fine);
         if t <= 0.0 || fine >= self.mips.len() {
