@@ -29,6 +29,10 @@ pub struct Frame {
     pub depth: Vec<f32>,
     /// The virtual right-image coordinate `u - bf / depth`, or negative without depth.
     pub right_u: Vec<f32>,
+    /// Keypoints with depth whose 5 x 5 readings spread by more than `rig.depth_edge_ratio` of
+    /// it (all false with the check off): read once here, so that a travelling camera's frame
+    /// can drop them ([`Frame::forget_depth_on_every_edge`]) without the depth image.
+    pub on_depth_edge: Vec<bool>,
     pub grid: FeatureGrid,
     /// Matched map point of each keypoint.
     pub points: Vec<Option<MapPointId>>,
@@ -54,6 +58,7 @@ impl Frame {
         let grid = FeatureGrid::new(&positions, min_x, max_x, min_y, max_y);
         let mut depth_at = Vec::with_capacity(keypoints.len());
         let mut right_u = Vec::with_capacity(keypoints.len());
+        let mut on_depth_edge = Vec::with_capacity(keypoints.len());
         for (k, &(u, _)) in keypoints.iter().zip(&positions) {
             let (x, y) = (k.x.round() as isize, k.y.round() as isize);
             let d = if x >= 0 && y >= 0 && (x as usize) < depth.width && (y as usize) < depth.height {
@@ -61,13 +66,22 @@ impl Frame {
             } else {
                 0.0
             };
-            let on_edge = || rig.depth_edge_ratio > 0.0 && on_ambiguous_depth_edge(&depth, x, y, d, k.level, rig);
-            if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth && !on_edge() {
-                depth_at.push(d);
-                right_u.push(u - (rig.bf / d as f64) as f32);
+            let edge = if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth {
+                Some(depth_edge(&depth, x, y, d, k.level, rig))
             } else {
-                depth_at.push(-1.0);
-                right_u.push(-1.0);
+                None
+            };
+            match edge {
+                Some(edge) if edge != DepthEdge::Ambiguous => {
+                    depth_at.push(d);
+                    right_u.push(u - (rig.bf / d as f64) as f32);
+                    on_depth_edge.push(edge == DepthEdge::Policed);
+                }
+                _ => {
+                    depth_at.push(-1.0);
+                    right_u.push(-1.0);
+                    on_depth_edge.push(false);
+                }
             }
         }
         let n = keypoints.len();
@@ -79,6 +93,7 @@ impl Frame {
             descriptors,
             depth: depth_at,
             right_u,
+            on_depth_edge,
             grid,
             points: vec![None; n],
             outlier: vec![false; n],
@@ -129,15 +144,9 @@ impl Frame {
     /// Forget the depth of every keypoint on a depth edge (its 5 x 5 readings spreading by more
     /// than `rig.depth_edge_ratio` of its depth), near ones too: for a translating camera, where
     /// a corner made by a silhouette against the background slides along the edge.
-    pub fn forget_depth_on_every_edge(&mut self, depth: DepthView, rig: &Rig) {
+    pub fn forget_depth_on_every_edge(&mut self) {
         for i in 0..self.len() {
-            let d = self.depth[i];
-            if d <= 0.0 {
-                continue;
-            }
-            let k = &self.keypoints[i];
-            let (lo, hi) = depth_extremes(&depth, k.x.round() as isize, k.y.round() as isize, d);
-            if (hi - lo) as f64 > rig.depth_edge_ratio * d as f64 {
+            if std::mem::take(&mut self.on_depth_edge[i]) {
                 self.depth[i] = -1.0;
                 self.right_u[i] = -1.0;
             }
@@ -150,17 +159,37 @@ impl Frame {
     }
 }
 
-/// Whether keypoint depth `d` at `(x, y)` sits on a depth edge that the stereo residual cannot
-/// police: the valid readings within 2 pixels spread by more than `rig.depth_edge_ratio` x `d`,
-/// yet the two extremes' disparities differ by less than the stereo chi-square bound at the
-/// keypoint's level. A reading of the wrong surface then fits `u_right` and stays an inlier.
-/// Where the disparities differ by more (a near silhouette), a wrong reading is rejected as an
-/// outlier, and a right one is worth keeping.
-fn on_ambiguous_depth_edge(depth: &DepthView, x: isize, y: isize, d: f32, level: u8, rig: &Rig) -> bool {
+/// Where a keypoint's depth reading stands against the depth edges around it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum DepthEdge {
+    /// No edge within 2 pixels, or the check is off.
+    None,
+    /// An edge whose two surfaces' disparities differ by more than the stereo chi-square bound
+    /// at the keypoint's level: a reading of the wrong surface fails the stereo residual.
+    Policed,
+    /// An edge the stereo residual cannot police (a far one): a wrong reading fits `u_right`.
+    Ambiguous,
+}
+
+/// Whether keypoint depth `d` at `(x, y)` sits on a depth edge (the valid readings within 2
+/// pixels spread by more than `rig.depth_edge_ratio` x `d`) and whether the stereo residual
+/// can police it. On an ambiguous one, a reading of the wrong surface fits `u_right` and stays
+/// an inlier, so the keypoint gets no depth. On a policed one (a near silhouette), a wrong
+/// reading is rejected as an outlier, and a right one is worth keeping.
+fn depth_edge(depth: &DepthView, x: isize, y: isize, d: f32, level: u8, rig: &Rig) -> DepthEdge {
+    if rig.depth_edge_ratio <= 0.0 {
+        return DepthEdge::None;
+    }
     let (lo, hi) = depth_extremes(depth, x, y, d);
-    let spread = (hi - lo) as f64 > rig.depth_edge_ratio * d as f64;
+    if (hi - lo) as f64 <= rig.depth_edge_ratio * d as f64 {
+        return DepthEdge::None;
+    }
     let disparity_gap = rig.bf * (1.0 / lo as f64 - 1.0 / hi as f64);
-    spread && disparity_gap.powi(2) < CHI2_STEREO * rig.level_sigma2[level as usize]
+    if disparity_gap.powi(2) < CHI2_STEREO * rig.level_sigma2[level as usize] {
+        DepthEdge::Ambiguous
+    } else {
+        DepthEdge::Policed
+    }
 }
 
 /// The least and greatest valid readings within 2 pixels of `(x, y)`, and `d`.
@@ -272,9 +301,15 @@ mod tests {
             checked.depth[3], plain.depth[3],
             "the sloping, noisy far wall is smooth enough"
         );
+        assert!(plain.on_depth_edge.iter().all(|&e| !e), "no check, no edges");
+        assert_eq!(
+            checked.on_depth_edge,
+            vec![false, true, false, false],
+            "only the near silhouette is an edge that keeps its depth"
+        );
         // A travelling camera forgets the near silhouette's depth too, and nothing else.
         let mut travelling = checked.clone();
-        travelling.forget_depth_on_every_edge(view, &test_rig().with_depth_edge_ratio(0.1));
+        travelling.forget_depth_on_every_edge();
         assert!(
             travelling.depth[1] < 0.0 && travelling.right_u[1] < 0.0,
             "the near silhouette"

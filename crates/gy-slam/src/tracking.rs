@@ -199,9 +199,9 @@ impl Tracker {
     /// depth of an earlier frame and left out of the pose and the map.
     pub fn track_checked(&mut self, mut frame: Frame, depth: Option<DepthView>) -> TrackOutcome {
         // The motion model's last step says whether the camera travels (Rig::with_depth_edge_travel).
-        if let (Some(view), Some(v)) = (depth, self.velocity.as_ref()) {
-            if self.rig.depth_edge_ratio > 0.0 && v.translation.vector.norm() > self.rig.depth_edge_travel {
-                frame.forget_depth_on_every_edge(view, &self.rig);
+        if let Some(v) = self.velocity.as_ref() {
+            if v.translation.vector.norm() > self.rig.depth_edge_travel {
+                frame.forget_depth_on_every_edge();
             }
         }
         let shared = Arc::clone(&self.map);
