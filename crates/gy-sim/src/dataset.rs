@@ -48,6 +48,7 @@ fn world(k: usize, seed: u64, width: u32, height: u32) -> Result<World, SimError
         motion_blur: false,
         depth_model: crate::DepthModel::Gaussian,
         texture_filter: crate::TextureFilter::Bilinear,
+        edge_dropout: crate::sensor::DEFAULT_EDGE_DROPOUT,
     };
     let mut w = World::new(cfg)?;
     // Robots with and without cargo in every world, so all classes appear everywhere.

@@ -1,6 +1,7 @@
 //! Sensor realism: Kinect-like depth noise growing with the square of distance (about 1.5 mm
 //! at 1 m), quantisation to the depth factor, missing depth outside 0.4-6 m, on grazing
-//! surfaces and along object boundaries; colour noise. [`DepthModel::Kinect`] makes the depth
+//! surfaces and along object boundaries (a share of the pixels beside a depth discontinuity:
+//! the suite's 70%, or a real TUM frame's 5%); colour noise. [`DepthModel::Kinect`] makes the depth
 //! as a Kinect v1 does, from a disparity quantised to 1/8 pixel, so that far depth comes in
 //! steps (7 cm at 5 m) as in TUM RGB-D's recordings.
 
@@ -25,6 +26,13 @@ pub const KINECT_DISPARITY_STEPS_PER_PX: f32 = 8.0;
 /// The Kinect v1 reads depth farther than the Gaussian model's 6 m: TUM fr3 frames hold depth
 /// out to about 9.5 m (../shared's has 9.33 m), where its steps are some 25 cm apart.
 pub const KINECT_MAX_DEPTH: f32 = 9.5;
+/// The share of pixels beside a depth discontinuity (a 4-neighbour more than 5% nearer or
+/// farther, or empty) that read nothing: the suite's value. A real Kinect loses far fewer
+/// there: ../shared's TUM fr3 frame reads 96% of the pixels within 2 of a depth edge, which
+/// [`TUM_EDGE_DROPOUT`] reproduces (crates/gy-sim/tests/kinect_depth_vs_tum.rs).
+pub const DEFAULT_EDGE_DROPOUT: f32 = 0.7;
+/// The edge dropout that gives a real TUM fr3 frame's share of readings near depth edges.
+pub const TUM_EDGE_DROPOUT: f32 = 0.05;
 /// The side (pixels) of the patches over which the Kinect's disparity errors are correlated:
 /// its block matching compares windows of about this size, so neighbours share their error.
 const KINECT_PATCH_PX: usize = 8;
@@ -118,13 +126,15 @@ pub fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     normal_table()[(rng.next_u32() >> 20) as usize]
 }
 
-/// Raw 16-bit depth (5000 per metre, 0 = no reading) from exact depth, by `model`.
+/// Raw 16-bit depth (5000 per metre, 0 = no reading) from exact depth, by `model`; pixels
+/// beside a depth discontinuity read nothing with probability `edge_dropout`.
 pub fn depth_to_raw(
     depth: &[f32],
     cos_view: &[f32],
     width: usize,
     height: usize,
     model: DepthModel,
+    edge_dropout: f32,
     rng: &mut ChaCha8Rng,
 ) -> Vec<u16> {
     let mut raw = vec![0u16; depth.len()];
@@ -151,7 +161,8 @@ pub fn depth_to_raw(
             if !(MIN_DEPTH..=max_depth).contains(&z) || cos_view[i] < GRAZING_COS {
                 continue;
             }
-            // Depth discontinuities: the sensor loses most pixels along object boundaries.
+            // Depth discontinuities: the sensor loses pixels along object boundaries. (The draw
+            // is made whatever the dropout, so that only the dropped pixels differ.)
             let neighbours = [
                 (x > 0).then(|| depth[i - 1]),
                 (x + 1 < width).then(|| depth[i + 1]),
@@ -162,7 +173,7 @@ pub fn depth_to_raw(
                 .iter()
                 .flatten()
                 .any(|&n| n == 0.0 || (n - z).abs() > 0.05 * z);
-            if edge && rng.gen::<f32>() < 0.7 {
+            if edge && rng.gen::<f32>() < edge_dropout {
                 continue;
             }
             let noisy = match &field {
@@ -216,7 +227,15 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let n = 200 * 200;
         for (z, sigma) in [(1.0f32, 0.0015f32), (3.0, 0.0135)] {
-            let raw = depth_to_raw(&vec![z; n], &vec![1.0; n], 200, 200, DepthModel::Gaussian, &mut rng);
+            let raw = depth_to_raw(
+                &vec![z; n],
+                &vec![1.0; n],
+                200,
+                200,
+                DepthModel::Gaussian,
+                DEFAULT_EDGE_DROPOUT,
+                &mut rng,
+            );
             let vals: Vec<f32> = raw.iter().filter(|&&r| r > 0).map(|&r| r as f32 / 5000.0).collect();
             assert!(vals.len() > n * 9 / 10);
             let mean = vals.iter().sum::<f32>() / vals.len() as f32;
@@ -230,11 +249,14 @@ mod tests {
             4,
             1,
             DepthModel::Gaussian,
+            DEFAULT_EDGE_DROPOUT,
             &mut rng,
         );
         assert_eq!(&raw[..3], &[0, 0, 0], "too near, too far, grazing");
         // The Kinect model reads farther, to 9.5 m (a 640-pixel row: its f b is for that width).
-        let mut read = |z: f32, model| depth_to_raw(&[z; 640], &[1.0; 640], 640, 1, model, &mut rng)[320] > 0;
+        let mut read = |z: f32, model| {
+            depth_to_raw(&[z; 640], &[1.0; 640], 640, 1, model, DEFAULT_EDGE_DROPOUT, &mut rng)[320] > 0
+        };
         assert!(read(9.0, DepthModel::Kinect) && !read(9.0, DepthModel::Gaussian));
         assert!(!read(10.0, DepthModel::Kinect) && !read(0.3, DepthModel::Kinect));
     }
@@ -244,7 +266,15 @@ mod tests {
     fn wall(z: f32, side: usize, model: DepthModel, seed: u64) -> Vec<f32> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let n = side * side;
-        let raw = depth_to_raw(&vec![z; n], &vec![1.0; n], side, side, model, &mut rng);
+        let raw = depth_to_raw(
+            &vec![z; n],
+            &vec![1.0; n],
+            side,
+            side,
+            model,
+            DEFAULT_EDGE_DROPOUT,
+            &mut rng,
+        );
         assert!(raw.iter().all(|&r| r > 0), "a frontal wall at {z} m is read everywhere");
         raw.iter().map(|&r| r as f32 / 5000.0).collect()
     }

@@ -6,7 +6,7 @@ use crate::camera_motion::{look_at, Motion, PathLoop};
 use crate::mesh::Mesh;
 use crate::render::render;
 use crate::scene::Scene;
-use crate::sensor::{colour_noise, depth_to_raw, DepthModel, DEPTH_FACTOR};
+use crate::sensor::{colour_noise, depth_to_raw, DepthModel, DEFAULT_EDGE_DROPOUT, DEPTH_FACTOR};
 use crate::texture::TextureFilter;
 use crate::texture::{ClothPattern, TextureKind};
 use crate::{SimError, CLASS_PACKAGE, CLASS_PERSON, CLASS_ROBOT};
@@ -61,6 +61,9 @@ pub struct SimConfig {
     pub depth_model: DepthModel,
     /// How pixels sample the surfaces' textures.
     pub texture_filter: TextureFilter,
+    /// The share of pixels beside a depth discontinuity that read no depth
+    /// ([`crate::sensor::DEFAULT_EDGE_DROPOUT`] in the suite).
+    pub edge_dropout: f32,
 }
 
 impl Default for SimConfig {
@@ -77,6 +80,7 @@ impl Default for SimConfig {
             motion_blur: false,
             depth_model: DepthModel::Gaussian,
             texture_filter: TextureFilter::Bilinear,
+            edge_dropout: crate::sensor::DEFAULT_EDGE_DROPOUT,
         }
     }
 }
@@ -420,6 +424,7 @@ impl World {
             r.width,
             r.height,
             self.config.depth_model,
+            self.config.edge_dropout,
             &mut rng,
         );
         let mut rgb = r.rgb;
@@ -561,7 +566,7 @@ pub fn write_sequence(
     // The options left at their defaults are not written, so that the suite's headers stay
     // as they were before those options existed.
     let what = format!(
-        "gyslam sim --scene {:?} --camera {:?} --agents {:?} --seed {} --frames {} --fps {} --size {}x{}{}{}{}",
+        "gyslam sim --scene {:?} --camera {:?} --agents {:?} --seed {} --frames {} --fps {} --size {}x{}{}{}{}{}",
         config.scene,
         config.camera,
         config.agents,
@@ -580,6 +585,11 @@ pub fn write_sequence(
             " --texture-filter mipmap"
         } else {
             ""
+        },
+        if config.edge_dropout != DEFAULT_EDGE_DROPOUT {
+            format!(" --depth-edge-dropout {}", config.edge_dropout)
+        } else {
+            String::new()
         },
     );
     let (mut rgb_txt, mut depth_txt, mut assoc) = (
@@ -727,6 +737,7 @@ mod tests {
                 motion_blur: false,
                 depth_model: DepthModel::Gaussian,
                 texture_filter: crate::TextureFilter::Bilinear,
+                edge_dropout: crate::sensor::DEFAULT_EDGE_DROPOUT,
             })
             .unwrap();
             for p in &world.people {

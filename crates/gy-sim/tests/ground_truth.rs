@@ -21,6 +21,7 @@ fn config(scene: SceneKind, camera: CameraKind, agents: AgentsKind, seed: u64) -
         motion_blur: false,
         depth_model: gy_sim::DepthModel::Gaussian,
         texture_filter: gy_sim::TextureFilter::Bilinear,
+        edge_dropout: gy_sim::sensor::DEFAULT_EDGE_DROPOUT,
     }
 }
 

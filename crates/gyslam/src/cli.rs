@@ -192,6 +192,19 @@ pub struct SimSequenceArgs {
     /// How pixels sample the textures.
     #[arg(long, value_enum, default_value = "bilinear")]
     pub texture_filter: TextureFilterArg,
+    /// The share (0-1) of pixels beside a depth discontinuity that read no depth. The suite's
+    /// 0.7 loses 40% of the readings within 2 pixels of a silhouette; a real TUM fr3 frame
+    /// loses 4%, which 0.05 reproduces.
+    #[arg(long, default_value_t = gy_sim::sensor::DEFAULT_EDGE_DROPOUT, value_parser = share)]
+    pub depth_edge_dropout: f32,
+}
+
+/// A share between 0 and 1.
+fn share(text: &str) -> Result<f32, String> {
+    match text.parse::<f32>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("{text:?} is not a share between 0 and 1")),
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -211,6 +224,10 @@ pub enum SimCommand {
         /// How pixels sample the textures, in every sequence.
         #[arg(long, value_enum, default_value = "bilinear")]
         texture_filter: TextureFilterArg,
+        /// The share of pixels beside a depth discontinuity that read no depth, in every
+        /// sequence (see `gyslam sim --help`).
+        #[arg(long, default_value_t = gy_sim::sensor::DEFAULT_EDGE_DROPOUT, value_parser = share)]
+        depth_edge_dropout: f32,
     },
     /// A YOLO dataset of person / robot / package (images/, labels/, data.yaml).
     DetectionDataset {

@@ -159,6 +159,57 @@ fn mipmapped_textures_differ_from_the_default_in_colour_only() {
     }
 }
 
+/// `--depth-edge-dropout` changes which pixels beside silhouettes read depth: the TUM-like
+/// value reads more of them, and the images differ only in their noise (the noise generator
+/// is shared, so it draws differently once a different pixel is dropped).
+#[test]
+fn depth_edge_dropout_changes_the_depth_beside_silhouettes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = [
+        "--seed",
+        "4",
+        "--frames",
+        "2",
+        "--size",
+        "160x120",
+        "--depth-model",
+        "kinect",
+    ];
+    let dropout = |p| [&base[..], &["--depth-edge-dropout", p]].concat();
+    let (suite, plain_header) = simulate(tmp.path(), "suite", &dropout("0.7"));
+    let (tum, header) = simulate(tmp.path(), "tum", &dropout("0.05"));
+    assert!(
+        header.contains("--depth-model kinect --depth-edge-dropout 0.05'"),
+        "{header}"
+    );
+    assert!(
+        !plain_header.contains("--depth-edge-dropout"),
+        "the default is not written"
+    );
+    for i in 0..2 {
+        let (s, t) = (suite.load_frame(i).unwrap(), tum.load_frame(i).unwrap());
+        let (s_rgb, t_rgb) = (s.rgb.as_raw(), t.rgb.as_raw());
+        let colour_change = s_rgb
+            .iter()
+            .zip(t_rgb)
+            .map(|(&a, &b)| (a as f64 - b as f64).abs())
+            .sum::<f64>()
+            / s_rgb.len() as f64;
+        assert!(
+            colour_change < 3.0,
+            "frame {i}: colour {colour_change:.2} grey levels apart, more than two draws of 2-level noise"
+        );
+        let read = |d: &[f32]| d.iter().filter(|&&z| z > 0.0).count();
+        let (s, t) = (s.depth.to_metres(), t.depth.to_metres());
+        assert!(
+            read(&t) > read(&s) + s.len() / 100,
+            "frame {i}: {} readings against the suite's {}",
+            read(&t),
+            read(&s)
+        );
+    }
+}
+
 /// A dataset written to a relative `--out` names its root absolutely, so `gyslam train` and
 /// yolov5 find it from any working directory.
 #[test]
@@ -339,6 +390,14 @@ fn bad_options_exit_2() {
         (
             vec!["sim", "detection-dataset", "--images", "2", "--worlds", "0", "--out", o],
             "--worlds must be at least 1",
+        ),
+        (
+            vec!["sim", "--depth-edge-dropout", "1.5", "--out", o],
+            "\"1.5\" is not a share between 0 and 1",
+        ),
+        (
+            vec!["sim", "suite", "--depth-edge-dropout", "most", "--out", o],
+            "--depth-edge-dropout",
         ),
     ] {
         let r = gyslam(&args);

@@ -33,6 +33,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         motion_blur: false,
         depth_model: gy_sim::DepthModel::Gaussian,
         texture_filter: gy_sim::TextureFilter::Bilinear,
+        edge_dropout: gy_sim::sensor::DEFAULT_EDGE_DROPOUT,
     };
     super::sim::generate(&cfg, &sequence, &sequence.display().to_string())?;
     println!("running SLAM on it");

@@ -18,7 +18,15 @@ pub fn run(args: SimArgs) -> Result<()> {
             seed,
             depth_model: model,
             texture_filter: filter,
-        }) => suite(&out, frames, seed, depth_model(model), texture_filter(filter)),
+            depth_edge_dropout,
+        }) => suite(
+            &out,
+            frames,
+            seed,
+            depth_model(model),
+            texture_filter(filter),
+            depth_edge_dropout,
+        ),
         Some(SimCommand::DetectionDataset {
             seed,
             images,
@@ -88,6 +96,7 @@ fn config(a: &SimSequenceArgs) -> Result<SimConfig> {
         motion_blur: a.motion_blur,
         depth_model: depth_model(a.depth_model),
         texture_filter: texture_filter(a.texture_filter),
+        edge_dropout: a.depth_edge_dropout,
     })
 }
 
@@ -162,6 +171,7 @@ fn suite(
     seed: u64,
     depth_model: gy_sim::DepthModel,
     texture_filter: gy_sim::TextureFilter,
+    edge_dropout: f32,
 ) -> Result<()> {
     use AgentsKind::*;
     use CameraKind::*;
@@ -191,6 +201,7 @@ fn suite(
             motion_blur: false,
             depth_model,
             texture_filter,
+            edge_dropout,
         };
         generate(&cfg, &out.join(name), name)?;
     }
