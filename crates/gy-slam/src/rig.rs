@@ -48,6 +48,22 @@ impl Rig {
         }
     }
 
+    /// The rig a settings file describes: camera, `Camera.bf`, `ThDepth`, the ORB pyramid, and
+    /// the gyslam depth keys (`RGBD.MaxFeatureDepth`, `RGBD.DepthEdgeRatio`,
+    /// `RGBD.DepthEdgeTravelSpeed` over `Camera.fps`).
+    pub fn from_settings(settings: &gy_io::Settings) -> Rig {
+        Rig::new(
+            settings.camera,
+            settings.bf,
+            settings.th_depth,
+            settings.orb.scale_factor,
+            settings.orb.n_levels as usize,
+        )
+        .with_max_feature_depth(settings.max_feature_depth)
+        .with_depth_edge_ratio(settings.depth_edge_ratio)
+        .with_depth_edge_travel(settings.depth_edge_travel_speed / settings.fps)
+    }
+
     /// Keypoints read farther than `metres` count as having no depth (0: no limit). A
     /// structured-light sensor's far depth comes in coarse steps (a Kinect v1's are 15-25 cm
     /// past 6 m); used as a stereo observation and to place map points, it cost a travelling

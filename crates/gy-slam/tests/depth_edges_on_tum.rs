@@ -39,21 +39,10 @@ fn the_depth_edge_check_on_a_real_tum_frame_drops_few_keypoints_all_on_silhouett
     let features = extractor
         .extract(&GrayImage::from_dynamic(&colour).unwrap(), None, 1)
         .unwrap();
-    let rig = Rig::new(
-        settings.camera,
-        settings.bf,
-        settings.th_depth,
-        settings.orb.scale_factor,
-        settings.orb.n_levels as usize,
-    );
-    let plain = Frame::new(0, 0.0, features.clone(), view, &rig);
-    let checked = Frame::new(
-        0,
-        0.0,
-        features,
-        view,
-        &rig.with_depth_edge_ratio(settings.depth_edge_ratio),
-    );
+    // The rig as `gyslam run` makes it, with the keys' defaults, and without the check.
+    let rig = Rig::from_settings(&settings);
+    let plain = Frame::new(0, 0.0, features.clone(), view, &rig.clone().with_depth_edge_ratio(0.0));
+    let checked = Frame::new(0, 0.0, features, view, &rig);
     let with_depth = plain.depth.iter().filter(|&&d| d > 0.0).count();
     let dropped: Vec<usize> = (0..plain.len())
         .filter(|&i| plain.depth[i] > 0.0 && checked.depth[i] < 0.0)

@@ -25,6 +25,11 @@ fn simulate(dir: &std::path::Path, name: &str, args: &[&str]) -> (gy_io::TumSequ
     )
 }
 
+/// [`simulate`] with `base` and one more option, in a folder named by its value.
+fn simulate_with(dir: &std::path::Path, base: &[&str], flag: &str, value: &str) -> (gy_io::TumSequence, String) {
+    simulate(dir, value, &[base, &[flag, value]].concat())
+}
+
 fn lines(path: &std::path::Path) -> Vec<String> {
     std::fs::read_to_string(path)
         .unwrap()
@@ -121,21 +126,11 @@ fn kinect_depth_differs_from_the_default_in_depth_only() {
 #[test]
 fn mipmapped_textures_differ_from_the_default_in_colour_only() {
     let tmp = tempfile::tempdir().unwrap();
-    let base = [
-        "--scene",
-        "plant-factory",
-        "--camera",
-        "handheld",
-        "--seed",
-        "4",
-        "--frames",
-        "2",
-        "--size",
-        "160x120",
-    ];
-    let filter = |f| [&base[..], &["--texture-filter", f]].concat();
-    let (bilinear, plain_header) = simulate(tmp.path(), "bilinear", &filter("bilinear"));
-    let (mipmap, header) = simulate(tmp.path(), "mipmap", &filter("mipmap"));
+    let base: Vec<&str> = "--scene plant-factory --camera handheld --seed 4 --frames 2 --size 160x120"
+        .split(' ')
+        .collect();
+    let (bilinear, plain_header) = simulate_with(tmp.path(), &base, "--texture-filter", "bilinear");
+    let (mipmap, header) = simulate_with(tmp.path(), &base, "--texture-filter", "mipmap");
     assert!(header.contains("--size 160x120 --texture-filter mipmap'"), "{header}");
     assert!(!plain_header.contains("--texture-filter"), "the default is not written");
     for i in 0..2 {
@@ -165,19 +160,11 @@ fn mipmapped_textures_differ_from_the_default_in_colour_only() {
 #[test]
 fn depth_edge_dropout_changes_the_depth_beside_silhouettes() {
     let tmp = tempfile::tempdir().unwrap();
-    let base = [
-        "--seed",
-        "4",
-        "--frames",
-        "2",
-        "--size",
-        "160x120",
-        "--depth-model",
-        "kinect",
-    ];
-    let dropout = |p| [&base[..], &["--depth-edge-dropout", p]].concat();
-    let (suite, plain_header) = simulate(tmp.path(), "suite", &dropout("0.7"));
-    let (tum, header) = simulate(tmp.path(), "tum", &dropout("0.05"));
+    let base: Vec<&str> = "--seed 4 --frames 2 --size 160x120 --depth-model kinect"
+        .split(' ')
+        .collect();
+    let (suite, plain_header) = simulate_with(tmp.path(), &base, "--depth-edge-dropout", "0.7");
+    let (tum, header) = simulate_with(tmp.path(), &base, "--depth-edge-dropout", "0.05");
     assert!(
         header.contains("--depth-model kinect --depth-edge-dropout 0.05'"),
         "{header}"

@@ -357,16 +357,7 @@ pub fn run_sequence(args: &RunArgs) -> Result<Stats> {
     }
     check_image_size(&sequence, &settings)?;
     let extractor = OrbExtractor::new(OrbParams::from(&settings.orb)).map_err(|e| BadInput(e.to_string()))?;
-    let rig = Rig::new(
-        settings.camera,
-        settings.bf,
-        settings.th_depth,
-        settings.orb.scale_factor,
-        settings.orb.n_levels as usize,
-    )
-    .with_max_feature_depth(settings.max_feature_depth)
-    .with_depth_edge_ratio(settings.depth_edge_ratio)
-    .with_depth_edge_travel(settings.depth_edge_travel_speed / settings.fps);
+    let rig = Rig::from_settings(&settings);
     let options = LocalMappingOptions {
         bundle_adjust: !args.no_local_ba,
         ..LocalMappingOptions::default()
