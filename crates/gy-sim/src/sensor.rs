@@ -162,7 +162,8 @@ pub fn depth_to_raw(
                 continue;
             }
             // Depth discontinuities: the sensor loses pixels along object boundaries. (The draw
-            // is made whatever the dropout, so that only the dropped pixels differ.)
+            // is made whatever the dropout, so the suite's 0.7 gives its files bit for bit; a
+            // dropped pixel draws no noise, so another dropout also moves the noise after it.)
             let neighbours = [
                 (x > 0).then(|| depth[i - 1]),
                 (x + 1 < width).then(|| depth[i + 1]),

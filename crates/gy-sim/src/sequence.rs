@@ -62,7 +62,7 @@ pub struct SimConfig {
     /// How pixels sample the surfaces' textures.
     pub texture_filter: TextureFilter,
     /// The share of pixels beside a depth discontinuity that read no depth
-    /// ([`crate::sensor::DEFAULT_EDGE_DROPOUT`] in the suite).
+    /// ([`DEFAULT_EDGE_DROPOUT`] in the suite).
     pub edge_dropout: f32,
 }
 
@@ -80,7 +80,7 @@ impl Default for SimConfig {
             motion_blur: false,
             depth_model: DepthModel::Gaussian,
             texture_filter: TextureFilter::Bilinear,
-            edge_dropout: crate::sensor::DEFAULT_EDGE_DROPOUT,
+            edge_dropout: DEFAULT_EDGE_DROPOUT,
         }
     }
 }

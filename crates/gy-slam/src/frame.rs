@@ -66,18 +66,14 @@ impl Frame {
             } else {
                 0.0
             };
-            let edge = if d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth {
-                Some(depth_edge(&depth, x, y, d, k.level, rig))
-            } else {
-                None
-            };
-            match edge {
-                Some(edge) if edge != DepthEdge::Ambiguous => {
+            let readable = d.is_finite() && d > 0.0 && (d as f64) <= rig.max_feature_depth;
+            match readable.then(|| depth_edge(&depth, x, y, d, k.level, rig)) {
+                Some(edge @ (DepthEdge::None | DepthEdge::Policed)) => {
                     depth_at.push(d);
                     right_u.push(u - (rig.bf / d as f64) as f32);
                     on_depth_edge.push(edge == DepthEdge::Policed);
                 }
-                _ => {
+                Some(DepthEdge::Ambiguous) | None => {
                     depth_at.push(-1.0);
                     right_u.push(-1.0);
                     on_depth_edge.push(false);
